@@ -1,0 +1,153 @@
+"""Episode scoring against the ground truth (the env's side only).
+
+Each control step the UGV's true footprint (a grid of points over its chassis and wheels) is
+classified against the kind map: a *pit* or *hill* collision is counted once per distinct entry
+(the step the footprint starts to overlap that kind after not overlapping it), a *box* collision once
+per distinct contact (PyBullet contact points between the UGV and one box, rising edge).
+
+``barn_score`` follows the BARN challenge metric (Perille et al., "Benchmarking Metric Ground
+Navigation", SSRR 2020): success * T_opt / clip(T, 2 T_opt, 8 T_opt), with T_opt the optimal route
+length on the truth divided by the UGV's maximum speed.
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from envs.terrain import BOX, HILL, PIT, Terrain
+
+
+def footprint_points_body(length_m: float = 0.40, width_m: float = 0.41, n: int = 5) -> np.ndarray:
+    """(n*n, 2) points covering the UGV's rectangle in its body frame [m]."""
+    xs = np.linspace(-length_m / 2, length_m / 2, n)
+    ys = np.linspace(-width_m / 2, width_m / 2, n)
+    gx, gy = np.meshgrid(xs, ys)
+    return np.stack([gx.ravel(), gy.ravel()], axis=1)
+
+
+def geodesic_length_m(free: np.ndarray, cell_size_m: float, start_rc: tuple[int, int],
+                      goal_rc: tuple[int, int]) -> float:
+    """Shortest 8-connected route length [m] through ``free`` cells (no corner cutting); inf if none.
+
+    Evaluation only (the optimal-length reference of the score). A* with the octile heuristic
+    (Hart, Nilsson and Raphael 1968).
+    """
+    rows, cols = free.shape
+    if not (free[start_rc] and free[goal_rc]):
+        return math.inf
+    sq2 = math.sqrt(2.0)
+    gr, gc = goal_rc
+
+    def h(r: int, c: int) -> float:
+        dr, dc = abs(r - gr), abs(c - gc)
+        return (dr + dc) + (sq2 - 2) * min(dr, dc)
+
+    g = np.full(free.shape, np.inf)
+    g[start_rc] = 0.0
+    closed = np.zeros(free.shape, bool)
+    heap = [(h(*start_rc), 0.0, start_rc[0], start_rc[1])]
+    moves = [(-1, 0, 1.0), (1, 0, 1.0), (0, -1, 1.0), (0, 1, 1.0),
+             (-1, -1, sq2), (-1, 1, sq2), (1, -1, sq2), (1, 1, sq2)]
+    while heap:
+        _, gcur, r, c = heapq.heappop(heap)
+        if closed[r, c]:
+            continue
+        if (r, c) == goal_rc:
+            return gcur * cell_size_m
+        closed[r, c] = True
+        for dr, dc, w in moves:
+            nr, nc = r + dr, c + dc
+            if not (0 <= nr < rows and 0 <= nc < cols) or not free[nr, nc] or closed[nr, nc]:
+                continue
+            if dr and dc and not (free[r + dr, c] and free[r, c + dc]):
+                continue
+            ng = gcur + w
+            if ng < g[nr, nc]:
+                g[nr, nc] = ng
+                heapq.heappush(heap, (ng + h(nr, nc), ng, nr, nc))
+    return math.inf
+
+
+@dataclass
+class Score:
+    success: bool = False
+    time_s: float = 0.0
+    path_length_m: float = 0.0
+    collisions: dict[str, int] = field(default_factory=lambda: {"pit": 0, "hill": 0, "box": 0})
+    optimal_length_m: float = math.nan
+    barn_score: float = 0.0
+    termination: str | None = None
+
+    def as_dict(self) -> dict:
+        return {
+            "success": bool(self.success), "time_s": float(self.time_s),
+            "path_length_m": float(self.path_length_m), "collisions": dict(self.collisions),
+            "optimal_length_m": float(self.optimal_length_m), "barn_score": float(self.barn_score),
+            "termination": self.termination,
+        }
+
+
+class Scorer:
+    """Accumulates the score of one episode from the true UGV pose and box contacts."""
+
+    def __init__(self, terrain: Terrain, max_speed_mps: float, footprint_radius_m: float) -> None:
+        self.terrain = terrain
+        self.max_speed_mps = max_speed_mps
+        self.points_body = footprint_points_body()
+        rc = terrain.world_to_cell(np.array([terrain.start_xy_m, terrain.goal_xy_m]))
+        free = terrain.free_for_ugv
+        assert free is not None
+        self.score = Score(optimal_length_m=geodesic_length_m(free, terrain.cell_size_m, tuple(rc[0]),
+                                                              tuple(rc[1])))
+        self._inside = {"pit": False, "hill": False}
+        self._touching: set[str] = set()
+        self._last_xy: np.ndarray | None = None
+
+    def footprint_world(self, x_m: float, y_m: float, yaw_rad: float) -> np.ndarray:
+        c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+        rot = np.array([[c, -s], [s, c]])
+        return self.points_body @ rot.T + np.array([x_m, y_m])
+
+    def update(self, x_m: float, y_m: float, yaw_rad: float, dt_s: float, touching_boxes: set[str]) -> dict[str, int]:
+        """Advance by one control step; returns the new collision entries of this step per kind."""
+        s = self.score
+        xy = np.array([x_m, y_m])
+        if self._last_xy is not None:
+            s.path_length_m += float(np.linalg.norm(xy - self._last_xy))
+        self._last_xy = xy
+        s.time_s += dt_s
+        kinds = self.terrain.kind_at(self.footprint_world(x_m, y_m, yaw_rad))
+        new = {"pit": 0, "hill": 0, "box": 0}
+        for name, code in (("pit", PIT), ("hill", HILL)):
+            now = bool(np.any(kinds == code))
+            if now and not self._inside[name]:
+                new[name] += 1
+            self._inside[name] = now
+        new["box"] = len(touching_boxes - self._touching)
+        self._touching = set(touching_boxes)
+        for k, v in new.items():
+            s.collisions[k] += v
+        return new
+
+    def start(self, x_m: float, y_m: float) -> None:
+        self._last_xy = np.array([x_m, y_m])
+
+    def centre_kind(self, x_m: float, y_m: float) -> int:
+        return int(self.terrain.kind_at(np.array([[x_m, y_m]]))[0])
+
+    def finish(self, success: bool, reason: str | None) -> None:
+        s = self.score
+        s.success = success
+        s.termination = reason
+        t_opt = s.optimal_length_m / self.max_speed_mps
+        if success and math.isfinite(t_opt) and t_opt > 0:
+            s.barn_score = t_opt / float(np.clip(s.time_s, 2 * t_opt, 8 * t_opt))
+        else:
+            s.barn_score = 0.0
+
+
+__all__ = ["BOX", "Score", "Scorer", "footprint_points_body", "geodesic_length_m"]

@@ -1,0 +1,245 @@
+"""The PyBullet world of one env: the only module of ``envs`` that talks to pybullet.
+
+:class:`Sim` owns one ``BulletClient`` (DIRECT, no GUI), so two envs in one process never share
+state: every call goes through ``self.client``, which passes its own client id. Bodies are looked up
+by name (``sim.body("ugv")``); named getters (``ugv_pose()``, ``wheel_speeds_radps()``) read the
+physics; ``render(camera)`` draws a :class:`~envs.cameras.PinholeCamera` with TinyRenderer.
+"""
+
+from __future__ import annotations
+
+import math
+import shutil
+import tempfile
+from importlib import resources
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pybullet
+from pybullet_utils import bullet_client
+
+from envs.cameras import PinholeCamera
+from envs.terrain import BOX_RGB, GOAL_RGB, Terrain
+
+WHEEL_RADIUS_M = 0.07
+WHEEL_TRACK_M = 0.37
+BASE_HEIGHT_M = 0.10  # base_link origin above the ground when resting
+MARKER_TOP_Z_M = 0.062 + 0.0005  # top quad above base_link origin
+MARKER_SIDE_M = 0.27  # black square of the ArUco marker on the 0.32 m white quad
+MARKER_QUAD_M = 0.32
+WHEEL_MAX_TORQUE_NM = 12.0
+
+
+class Sim:
+    """One physics world, one client. ``close()`` is idempotent."""
+
+    def __init__(self, physics_hz: int) -> None:
+        self.client = bullet_client.BulletClient(connection_mode=pybullet.DIRECT)
+        self.physics_hz = physics_hz
+        self._tmp = Path(tempfile.mkdtemp(prefix="stereopath_"))
+        self._bodies: dict[str, int] = {}
+        self._joints: dict[str, int] = {}
+        self._closed = False
+        self._marker_png: Path | None = None
+        self._marker_id: int | None = None
+
+    # --- world building ------------------------------------------------------------------------
+    def reset_world(self) -> None:
+        c = self.client
+        c.resetSimulation()
+        c.setGravity(0, 0, -9.81)
+        c.setTimeStep(1.0 / self.physics_hz)
+        c.setPhysicsEngineParameter(numSolverIterations=30, deterministicOverlappingPairs=1)
+        self._bodies.clear()
+        self._joints.clear()
+
+    def body(self, name: str) -> int:
+        try:
+            return self._bodies[name]
+        except KeyError:
+            raise KeyError(f"no body named {name!r}; have {sorted(self._bodies)}") from None
+
+    def body_names(self) -> list[str]:
+        return sorted(self._bodies)
+
+    def load_terrain(self, terrain: Terrain) -> None:
+        c = self.client
+        h = np.ascontiguousarray(terrain.heights_m, dtype=np.float64)
+        rows, cols = h.shape
+        cell = terrain.cell_size_m
+        zmid = 0.5 * (float(h.min()) + float(h.max()))
+        shape = c.createCollisionShape(
+            shapeType=pybullet.GEOM_HEIGHTFIELD, meshScale=[cell, cell, 1.0],
+            heightfieldData=h.reshape(-1).tolist(), numHeightfieldRows=cols, numHeightfieldColumns=rows,
+        )
+        # a visual mesh on the same grid, with planar UVs so one texture covers ground, hills and pits
+        xs = terrain.origin_m[0] + cell * np.arange(cols)
+        ys = terrain.origin_m[1] + cell * np.arange(rows)
+        gx, gy = np.meshgrid(xs, ys)
+        verts = np.stack([gx, gy, h - zmid], axis=-1).reshape(-1, 3)
+        size_x, size_y = xs[-1] - xs[0], ys[-1] - ys[0]
+        uvs = np.stack([(gx - xs[0]) / size_x, (gy - ys[0]) / size_y], axis=-1).reshape(-1, 2)
+        idx = np.arange(rows * cols).reshape(rows, cols)
+        a, b = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel()
+        d, e = idx[1:, :-1].ravel(), idx[1:, 1:].ravel()
+        tris = np.stack([np.stack([a, b, e], 1), np.stack([a, e, d], 1)], 1).reshape(-1)
+        normals = np.tile([0.0, 0.0, 1.0], (len(verts), 1))
+        vis = c.createVisualShape(
+            shapeType=pybullet.GEOM_MESH, vertices=verts.tolist(), indices=tris.astype(int).tolist(),
+            uvs=uvs.tolist(), normals=normals.tolist(), rgbaColor=[1, 1, 1, 1],
+        )
+        center = (terrain.origin_m[0] + size_x / 2, terrain.origin_m[1] + size_y / 2, zmid)
+        body = c.createMultiBody(0, shape, vis, basePosition=center)
+        tex_path = self._tmp / "ground.png"
+        # TinyRenderer samples texture row 0 at v = 1 (north, +y): texture row 0 = the image top
+        cv2.imwrite(str(tex_path), cv2.cvtColor(np.ascontiguousarray(terrain.texture_rgb),
+                                                cv2.COLOR_RGB2BGR), [cv2.IMWRITE_PNG_COMPRESSION, 1])
+        tex = c.loadTexture(str(tex_path))
+        c.changeVisualShape(body, -1, textureUniqueId=tex, rgbaColor=[1, 1, 1, 1])
+        c.changeDynamics(body, -1, lateralFriction=1.0)
+        self._bodies["terrain"] = body
+        for i, box in enumerate(terrain.boxes):
+            half = [box.size_xy_m[0] / 2, box.size_xy_m[1] / 2, box.height_m / 2]
+            col = c.createCollisionShape(pybullet.GEOM_BOX, halfExtents=half)
+            rgba = [ch / 255.0 for ch in BOX_RGB] + [1.0]
+            vis = c.createVisualShape(pybullet.GEOM_BOX, halfExtents=half, rgbaColor=rgba)
+            ground = float(terrain.height_at(np.array(box.center_xy_m)[None])[0])
+            pos = [box.center_xy_m[0], box.center_xy_m[1], ground + box.height_m / 2 - 0.01]
+            orn = c.getQuaternionFromEuler([0, 0, box.yaw_rad])
+            self._bodies[f"box_{i}"] = c.createMultiBody(0, col, vis, basePosition=pos, baseOrientation=orn)
+        discs = [("goal", terrain.goal_xy_m, terrain.goal_radius_m, GOAL_RGB)]
+        discs += [(f"distractor_{i}", d.center_xy_m, d.radius_m, d.rgb) for i, d in enumerate(terrain.distractors)]
+        for name, xy, radius, rgb in discs:
+            ground = float(terrain.height_at(np.array(xy)[None])[0])
+            vis = c.createVisualShape(pybullet.GEOM_CYLINDER, radius=radius, length=0.004,
+                                      rgbaColor=[ch / 255.0 for ch in rgb] + [1.0])
+            self._bodies[name] = c.createMultiBody(0, -1, vis, basePosition=[xy[0], xy[1], ground + 0.003])
+
+    def load_drone(self, position_m: np.ndarray) -> None:
+        """A visual quadrotor hovering just above the stereo rig (outside the cameras' near plane)."""
+        c = self.client
+        vis = c.createVisualShape(pybullet.GEOM_BOX, halfExtents=[0.6, 0.08, 0.03], rgbaColor=[0.1, 0.1, 0.1, 1])
+        pos = np.asarray(position_m, float) + np.array([0, 0, 0.6])
+        self._bodies["drone"] = c.createMultiBody(0, -1, vis, basePosition=pos.tolist())
+
+    def _marker_texture(self, marker_id: int) -> Path:
+        if self._marker_png is None or self._marker_id != marker_id:
+            px_per_cell = 16
+            side = 6 * px_per_cell  # 4x4 bits + 1-cell black border on each side
+            dictionary = cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_4X4_50)
+            marker = cv2.aruco.generateImageMarker(dictionary, marker_id, side)
+            quad = int(round(side * MARKER_QUAD_M / MARKER_SIDE_M))
+            img = np.full((quad, quad), 255, np.uint8)
+            o = (quad - side) // 2
+            img[o:o + side, o:o + side] = marker
+            # the quad's v axis runs along the UGV's +y and texture row 0 is sampled at v = 1, so the
+            # marker reads upright from above when the UGV's yaw is 0
+            path = self._tmp / f"marker_{marker_id}.png"
+            cv2.imwrite(str(path), img)
+            self._marker_png, self._marker_id = path, marker_id
+        return self._marker_png
+
+    def load_ugv(self, xy_m: tuple[float, float], yaw_rad: float, ground_z_m: float, marker_id: int) -> None:
+        c = self.client
+        with resources.as_file(resources.files("assets")) as assets_dir:
+            urdf = Path(assets_dir) / "ugv.urdf"
+            ugv = c.loadURDF(str(urdf), basePosition=[xy_m[0], xy_m[1], ground_z_m + BASE_HEIGHT_M + 0.005],
+                             baseOrientation=c.getQuaternionFromEuler([0, 0, yaw_rad]),
+                             flags=pybullet.URDF_USE_INERTIA_FROM_FILE)
+        self._bodies["ugv"] = ugv
+        for j in range(c.getNumJoints(ugv)):
+            info = c.getJointInfo(ugv, j)
+            self._joints[info[1].decode()] = j
+            link_name = info[12].decode()
+            self._joints["link:" + link_name] = j
+        for wheel in ("left_wheel_joint", "right_wheel_joint"):
+            c.setJointMotorControl2(ugv, self._joints[wheel], pybullet.VELOCITY_CONTROL, targetVelocity=0.0,
+                                    force=WHEEL_MAX_TORQUE_NM)
+            c.changeDynamics(ugv, self._joints[wheel], lateralFriction=1.0, rollingFriction=0.0)
+        c.changeDynamics(ugv, self._joints["link:caster"], lateralFriction=0.0, rollingFriction=0.0,
+                         spinningFriction=0.0)
+        tex = c.loadTexture(str(self._marker_texture(marker_id)))
+        c.changeVisualShape(ugv, self._joints["link:marker_top"], textureUniqueId=tex, rgbaColor=[1, 1, 1, 1])
+
+    # --- named getters and actuators -----------------------------------------------------------
+    def ugv_pose(self) -> np.ndarray:
+        """(x, y, z, roll, pitch, yaw) of the UGV's base_link frame (the chassis centre) [m, rad].
+
+        PyBullet reports the base's centre of mass; the URDF puts it 4 cm behind the chassis centre,
+        so the link frame is recovered with the inertial offset.
+        """
+        ugv = self.body("ugv")
+        pos, orn = self.client.getBasePositionAndOrientation(ugv)
+        rot = np.array(self.client.getMatrixFromQuaternion(orn), dtype=float).reshape(3, 3)
+        com_offset = np.asarray(self.client.getDynamicsInfo(ugv, -1)[3], dtype=float)
+        link = np.asarray(pos, dtype=float) - rot @ com_offset
+        rpy = self.client.getEulerFromQuaternion(orn)
+        return np.array([*link, *rpy], dtype=float)
+
+    def ugv_rotation(self) -> np.ndarray:
+        _, orn = self.client.getBasePositionAndOrientation(self.body("ugv"))
+        return np.array(self.client.getMatrixFromQuaternion(orn), dtype=float).reshape(3, 3)
+
+    def ugv_base_velocity(self) -> tuple[np.ndarray, np.ndarray]:
+        """Linear [m/s] and angular [rad/s] velocity of the UGV base in the world frame."""
+        lin, ang = self.client.getBaseVelocity(self.body("ugv"))
+        return np.asarray(lin, dtype=float), np.asarray(ang, dtype=float)
+
+    def wheel_speeds_radps(self) -> tuple[float, float]:
+        ugv = self.body("ugv")
+        left = self.client.getJointState(ugv, self._joints["left_wheel_joint"])[1]
+        right = self.client.getJointState(ugv, self._joints["right_wheel_joint"])[1]
+        return float(left), float(right)
+
+    def set_wheel_speeds_radps(self, left: float, right: float) -> None:
+        ugv = self.body("ugv")
+        for joint, target in (("left_wheel_joint", left), ("right_wheel_joint", right)):
+            self.client.setJointMotorControl2(ugv, self._joints[joint], pybullet.VELOCITY_CONTROL,
+                                              targetVelocity=target, force=WHEEL_MAX_TORQUE_NM)
+
+    def step(self, n: int = 1) -> None:
+        for _ in range(n):
+            self.client.stepSimulation()
+
+    def touching(self, a: str, b: str) -> bool:
+        return len(self.client.getContactPoints(self.body(a), self.body(b))) > 0
+
+    def render(self, camera: PinholeCamera) -> np.ndarray:
+        """RGB uint8 image (H, W, 3) with flat (ambient-only) lighting and no shadows."""
+        w, h, rgba, _, _ = self.client.getCameraImage(
+            camera.width_px, camera.height_px, viewMatrix=camera.view_matrix_gl(),
+            projectionMatrix=camera.projection_matrix_gl(), renderer=pybullet.ER_TINY_RENDERER,
+            flags=pybullet.ER_NO_SEGMENTATION_MASK, shadow=0, lightAmbientCoeff=1.0,
+            lightDiffuseCoeff=0.0, lightSpecularCoeff=0.0,
+        )
+        img = np.asarray(rgba, dtype=np.uint8).reshape(h, w, 4)
+        return np.ascontiguousarray(img[:, :, :3])
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            self.client.disconnect()
+        except pybullet.error:
+            pass
+        shutil.rmtree(self._tmp, ignore_errors=True)
+
+
+def wheel_targets(v_mps: float, omega_radps: float) -> tuple[float, float]:
+    """Wheel angular velocities [rad/s] (left, right) for body velocity (v, omega)."""
+    left = (v_mps - omega_radps * WHEEL_TRACK_M / 2) / WHEEL_RADIUS_M
+    right = (v_mps + omega_radps * WHEEL_TRACK_M / 2) / WHEEL_RADIUS_M
+    return left, right
+
+
+def body_velocity(left_radps: float, right_radps: float) -> tuple[float, float]:
+    """Body (v [m/s], omega [rad/s]) from wheel angular velocities."""
+    v = WHEEL_RADIUS_M * (left_radps + right_radps) / 2
+    omega = WHEEL_RADIUS_M * (right_radps - left_radps) / WHEEL_TRACK_M
+    return v, omega
+
+
+def yaw_of(rotation: np.ndarray) -> float:
+    return math.atan2(rotation[1, 0], rotation[0, 0])

@@ -1,0 +1,373 @@
+"""StereoPath-v0: a UAV's stereo survey of a procedural terrain and a UGV to drive across it."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import cv2
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from envs.cameras import PinholeCamera, StereoRig, make_rig, nadir_camera, rotation_xyz
+from envs.config import StereoPathConfig, config_from_kwargs
+from envs.scoring import Scorer
+from envs.sim import BASE_HEIGHT_M, Sim, body_velocity, wheel_targets
+from envs.terrain import PIT, Terrain, generate
+
+#: circumscribed radius of the UGV's footprint [m] (chassis 0.40 x 0.41 m incl. wheels)
+UGV_FOOTPRINT_RADIUS_M = 0.29
+TRAPPED_SINK_M = 0.10  # [m] base sunk this far below its resting height over a pit = trapped
+TIPPED_ANGLE_RAD = math.radians(60.0)
+MAX_TIME_S = 1.0e6  # upper bound of the time fields of the observation space
+
+
+class StereoPathEnv(gym.Env):
+    """A drone's stereo survey of a terrain with hills, pits and boxes; drive the UGV to the goal.
+
+    **Scene.** At ``reset`` a seeded generator builds a PyBullet heightfield (flat ground, hills and
+    pits with flanks steeper than the UGV can climb) with blue box obstacles, a yellow goal disc,
+    goal-like distractor discs and a differential-drive UGV carrying an ArUco marker. A drone hovers
+    at ``altitude_m`` with a calibrated, downward-looking stereo rig (horizontal baseline).
+    One texture covers ground, hills and pits under flat light: only stereo depth reveals relief.
+
+    **Observation** (``Dict``; nothing in it is ground truth unless ``privileged=True``):
+
+    - ``left``, ``right``: the stereo survey pair taken at reset, ``(H, W, 3)`` uint8 RGB, repeated
+      (as fresh copies) at every step.
+    - ``tracking``: the drone's latest tracking image of the UGV, ``(R, R, 3)`` uint8, a window of the
+      left camera's sensor (``tracking_roi_px``); rendered at ``tracking_hz``, between renders the
+      last image is repeated. ``tracking_origin_px`` = (u0, v0) of that window on the full sensor, so a
+      window pixel (u, v) is sensor pixel (u + u0, v + v0) with the calibration's K.
+      ``tracking_time_s``: simulated time of that image. The window follows the drone's own marker
+      tracker (OpenCV ArUco on the previous tracking image); when it loses the marker it renders the
+      whole sensor once to re-acquire it. The window never uses the true pose.
+    - ``odometry``: measured wheel odometry over the last control step, (v [m/s], omega [rad/s]), with a
+      per-episode scale error (slip/wheel radius) and white noise.
+    - ``time_s``: simulated time.
+    - privileged only: ``ugv_pose`` (x, y, yaw) and ``goal_xy`` — the truth, for RL users.
+
+    ``info`` at reset holds ``calibration`` (K, fx, fy, cx, cy, baseline_m, image_size,
+    camera_height_m, left_pose, right_pose: the *calibrated* rig; robustness options make the truth
+    differ), ``tracking_roi_px``, ``ugv`` (documented capability and limits) and ``score``.
+
+    **Action**: ``Box([-v_max, -w_max], [v_max, w_max])`` = (linear velocity [m/s], angular velocity
+    [rad/s]). A non-finite action raises ``ValueError``; a finite action beyond the limits saturates
+    at the limit like a motor does (``info["action_saturated"]`` says when). Wheel velocity motors,
+    physics at ``physics_hz`` (240), control at ``control_hz`` (20).
+
+    **Reward**: ``reward_progress`` (decrease of the true distance to the goal times
+    ``reward_progress_per_m``) ``+ reward_collision`` (minus ``reward_collision_penalty`` per new pit,
+    hill or box collision) ``+ reward_time`` (minus ``reward_time_penalty_per_s`` per second)
+    ``+ reward_success`` (``reward_success_bonus`` on reaching the goal); each part in ``info``.
+
+    **Termination**: goal reached (UGV centre within ``goal_radius_m`` of the goal centre); trapped in
+    a pit (centre over a pit and sunk 10 cm); tipped over (roll or pitch above 60 deg); left the arena.
+    ``info["termination"]`` names it. Truncation: ``max_episode_steps`` (1200 = 60 s at 20 Hz) by
+    Gymnasium's ``TimeLimit``.
+
+    **Score**: ``info["score"]`` at every step, cumulative: ``success``, ``time_s``, ``path_length_m``,
+    ``collisions`` {pit, hill, box} (distinct entries / contacts), ``optimal_length_m`` (shortest
+    feasible route for the footprint on the truth), ``barn_score``.
+
+    **Ground truth** for evaluation code and tests: ``env.unwrapped.ground_truth()``.
+
+    **Rendering**: ``render_mode="rgb_array"`` returns a 400x400 top view with the UGV's trail.
+
+    Version history:
+
+    - v0: initial release.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 20}
+
+    def __init__(self, render_mode: str | None = None, **kwargs: Any) -> None:
+        self.config: StereoPathConfig = config_from_kwargs(**kwargs)
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode={render_mode!r} must be None or one of {self.metadata['render_modes']}")
+        self.render_mode = render_mode
+        cfg = self.config
+        self._sim: Sim | None = Sim(cfg.physics_hz)
+        w, h, r = cfg.image_width_px, cfg.image_height_px, cfg.tracking_roi_px
+        # measured wheel odometry cannot exceed twice the motor limits plus ten noise sigmas
+        odom_hi = np.array([2 * cfg.ugv_max_speed_mps + 10 * cfg.odom_speed_noise_mps,
+                            2 * cfg.ugv_max_yaw_rate_radps + 10 * cfg.odom_yaw_rate_noise_radps], np.float32)
+        obs = {
+            "left": spaces.Box(0, 255, (h, w, 3), np.uint8),
+            "right": spaces.Box(0, 255, (h, w, 3), np.uint8),
+            "tracking": spaces.Box(0, 255, (r, r, 3), np.uint8),
+            "tracking_origin_px": spaces.Box(np.array([0, 0]), np.array([w - r, h - r]), (2,), np.int32),
+            "tracking_time_s": spaces.Box(0.0, MAX_TIME_S, (1,), np.float32),
+            "odometry": spaces.Box(-odom_hi, odom_hi, (2,), np.float32),
+            "time_s": spaces.Box(0.0, MAX_TIME_S, (1,), np.float32),
+        }
+        if cfg.privileged:
+            half = cfg.arena_size_m / 2.0
+            obs["ugv_pose"] = spaces.Box(np.array([-half, -half, -math.pi], np.float32),
+                                         np.array([half, half, math.pi], np.float32), (3,), np.float32)
+            obs["goal_xy"] = spaces.Box(-half, half, (2,), np.float32)
+        self.observation_space = spaces.Dict(obs)
+        lim = np.array([cfg.ugv_max_speed_mps, cfg.ugv_max_yaw_rate_radps], dtype=np.float32)
+        self.action_space = spaces.Box(-lim, lim, (2,), np.float32)
+        self._terrain: Terrain | None = None
+        self._rig: StereoRig | None = None
+
+    # --- Gymnasium API ---------------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[dict, dict]:
+        super().reset(seed=seed)
+        if self._sim is None:
+            raise RuntimeError("the env is closed")
+        cfg, rng, sim = self.config, self.np_random, self._sim
+        terrain = generate(cfg, rng, UGV_FOOTPRINT_RADIUS_M)
+        self._terrain = terrain
+        sim.reset_world()
+        sim.load_terrain(terrain)
+        ground = float(terrain.height_at(np.array([terrain.start_xy_m]))[0])
+        sim.load_ugv(terrain.start_xy_m, terrain.start_yaw_rad, ground, cfg.ugv_marker_id)
+        center = np.array([0.0, 0.0, cfg.altitude_m])
+        sim.load_drone(center)
+        sim.step(int(0.25 * cfg.physics_hz))  # settle on the ground
+
+        # the calibrated rig (handed to perception) and the true one (robustness options)
+        self._rig = make_rig(center, cfg.baseline_m, cfg.fov_deg, cfg.image_width_px, cfg.image_height_px)
+        true_right = self._true_right_camera(rng)
+        left = self._noisy(sim.render(self._rig.left), rng)
+        right = self._noisy(sim.render(true_right), rng)
+        self._left, self._right = left, right
+        self._odom_scale = 1.0 + cfg.odom_scale_error_std * float(rng.standard_normal())
+        self._time_s = 0.0
+        self._odom = np.zeros(2, np.float32)
+        self._steps_per_control = cfg.physics_hz // cfg.control_hz
+        # the tracking window starts where the drone's tracker sees the marker in the survey image
+        self._roi_center = self._detect_marker_px(left)
+        self._tracking_full_frame = self._roi_center is None
+        if self._roi_center is None:
+            self._roi_center = np.array([cfg.image_width_px / 2.0, cfg.image_height_px / 2.0])
+        self._tracking_img, self._tracking_origin = self._crop(left, self._roi_center)
+        self._tracking_time = 0.0
+        self._next_tracking_s = (1.0 / cfg.tracking_hz) if cfg.tracking_hz > 0 else math.inf
+        pose = sim.ugv_pose()
+        self._scorer = Scorer(terrain, cfg.ugv_max_speed_mps, UGV_FOOTPRINT_RADIUS_M)
+        self._scorer.start(pose[0], pose[1])
+        self._rest_z = pose[2]
+        self._dist = self._goal_distance(pose)
+        self._trail = [pose[:2].copy()]
+        self._done = False
+        info = {
+            "calibration": self._rig.calibration(),
+            "tracking_roi_px": cfg.tracking_roi_px,
+            "ugv": self.ugv_capability(),
+            "score": self._scorer.score.as_dict(),
+        }
+        return self._observation(pose), info
+
+    def step(self, action: Any) -> tuple[dict, float, bool, bool, dict]:
+        if self._sim is None:
+            raise RuntimeError("the env is closed")
+        if self._terrain is None:
+            raise RuntimeError("call reset() before step()")
+        a = np.asarray(action, dtype=np.float64)
+        if a.shape != (2,):
+            raise ValueError(f"action must have shape (2,) = (v [m/s], omega [rad/s]); got shape {a.shape}")
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"action must be finite; got {a.tolist()}")
+        cfg, sim = self.config, self._sim
+        lim = np.array([cfg.ugv_max_speed_mps, cfg.ugv_max_yaw_rate_radps])
+        sat = np.clip(a, -lim, lim)  # motor saturation (documented), reported in info
+        left_t, right_t = wheel_targets(float(sat[0]), float(sat[1]))
+        sim.set_wheel_speeds_radps(left_t, right_t)
+        wl = wr = 0.0
+        for _ in range(self._steps_per_control):
+            sim.step()
+            l_, r_ = sim.wheel_speeds_radps()
+            wl += l_
+            wr += r_
+        n = self._steps_per_control
+        v, w = body_velocity(wl / n, wr / n)
+        rng = self.np_random
+        self._odom = np.array([
+            self._odom_scale * v + cfg.odom_speed_noise_mps * rng.standard_normal(),
+            self._odom_scale * w + cfg.odom_yaw_rate_noise_radps * rng.standard_normal(),
+        ], dtype=np.float32)
+        self._time_s += cfg.control_dt_s
+        tracking_updated = False
+        if self._time_s + 1e-9 >= self._next_tracking_s:
+            self._update_tracking()
+            self._next_tracking_s += 1.0 / cfg.tracking_hz
+            tracking_updated = True
+
+        pose = sim.ugv_pose()
+        self._trail.append(pose[:2].copy())
+        touching = {name for name in sim.body_names() if name.startswith("box_") and sim.touching("ugv", name)}
+        new = self._scorer.update(pose[0], pose[1], pose[5], cfg.control_dt_s, touching)
+        dist = self._goal_distance(pose)
+        r_progress = cfg.reward_progress_per_m * (self._dist - dist)
+        self._dist = dist
+        r_collision = -cfg.reward_collision_penalty * float(sum(new.values()))
+        r_time = -cfg.reward_time_penalty_per_s * cfg.control_dt_s
+        reason = self._termination(pose, dist)
+        success = reason == "goal_reached"
+        r_success = cfg.reward_success_bonus if success else 0.0
+        terminated = reason is not None
+        if terminated:
+            self._scorer.finish(success, reason)
+        reward = float(r_progress + r_collision + r_time + r_success)
+        info = {
+            "reward_progress": float(r_progress), "reward_collision": float(r_collision),
+            "reward_time": float(r_time), "reward_success": float(r_success),
+            "action_saturated": bool(np.any(sat != a)), "termination": reason,
+            "tracking_updated": tracking_updated, "score": self._scorer.score.as_dict(),
+        }
+        return self._observation(pose), reward, terminated, False, info
+
+    def render(self) -> np.ndarray | None:
+        if self.render_mode != "rgb_array" or self._sim is None or self._rig is None:
+            return None
+        cfg = self.config
+        size = 400
+        cam = nadir_camera(np.array([0.0, 0.0, cfg.altitude_m]), cfg.fov_deg, size, size)
+        img = self._sim.render(cam)
+        trail = np.array(self._trail)
+        pts = cam.project(np.c_[trail, np.zeros(len(trail))])
+        img = np.ascontiguousarray(img)
+        cv2.polylines(img, [np.round(pts).astype(np.int32).reshape(-1, 1, 2)], False, (255, 40, 40), 2)
+        return img
+
+    def close(self) -> None:
+        if self._sim is not None:
+            self._sim.close()
+            self._sim = None
+        super().close()
+
+    # --- accessors for evaluation code and tests --------------------------------------------------
+    def ground_truth(self) -> Terrain:
+        """The truth of the current scene (Terrain) with the UGV's true pose as ``ugv_pose``.
+
+        For the env's scoring, evaluation code and tests only: agents must not read it.
+        """
+        if self._terrain is None or self._sim is None:
+            raise RuntimeError("call reset() first")
+        t = self._terrain
+        t.ugv_pose = self._sim.ugv_pose()  # type: ignore[attr-defined]
+        return t
+
+    @property
+    def sim(self) -> Sim:
+        if self._sim is None:
+            raise RuntimeError("the env is closed")
+        return self._sim
+
+    def ugv_capability(self) -> dict[str, float]:
+        cfg = self.config
+        return {
+            "footprint_radius_m": UGV_FOOTPRINT_RADIUS_M, "length_m": 0.40, "width_m": 0.41,
+            "max_speed_mps": cfg.ugv_max_speed_mps, "max_yaw_rate_radps": cfg.ugv_max_yaw_rate_radps,
+            "max_accel_mps2": cfg.ugv_max_accel_mps2, "max_jerk_mps3": cfg.ugv_max_jerk_mps3,
+            "climbable_slope_deg": cfg.ugv_climbable_slope_deg, "climbable_step_m": cfg.ugv_climbable_step_m,
+            "marker_id": cfg.ugv_marker_id, "marker_side_m": 0.27, "marker_height_m": 0.1625,
+            "goal_radius_m": cfg.goal_radius_m, "arena_size_m": cfg.arena_size_m,
+        }
+
+    # --- internals ------------------------------------------------------------------------------
+    def _true_right_camera(self, rng: np.random.Generator) -> PinholeCamera:
+        cfg = self.config
+        assert self._rig is not None
+        pos = self._rig.left.position_m + np.array([cfg.baseline_m + cfg.baseline_error_m, 0.0, 0.0])
+        rot = None
+        if cfg.camera_jitter_m > 0:
+            pos = pos + cfg.camera_jitter_m * rng.standard_normal(3)
+        if cfg.camera_jitter_deg > 0:
+            rpy = np.radians(cfg.camera_jitter_deg) * rng.standard_normal(3)
+            rot = rotation_xyz(*rpy)
+        return nadir_camera(pos, cfg.fov_deg, cfg.image_width_px, cfg.image_height_px, rot)
+
+    def _noisy(self, img: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        if self.config.image_noise_std <= 0:
+            return img
+        noise = rng.normal(0.0, self.config.image_noise_std, img.shape)
+        # pixel values saturate at the sensor's range: a physical clip, not a hidden one
+        return np.clip(img.astype(np.float64) + noise, 0, 255).astype(np.uint8)
+
+    def _detect_marker_px(self, img: np.ndarray) -> np.ndarray | None:
+        """The drone-side tracker: centre of the UGV's marker in ``img`` (pixels), or None."""
+        if not hasattr(self, "_aruco"):
+            dictionary = cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_4X4_50)
+            self._aruco = cv2.aruco.ArucoDetector(dictionary, cv2.aruco.DetectorParameters())
+        corners, ids, _ = self._aruco.detectMarkers(img)
+        if ids is None or len(corners) == 0:
+            return None
+        for c, i in zip(corners, ids.ravel(), strict=True):
+            if int(i) == self.config.ugv_marker_id:
+                return c.reshape(4, 2).mean(axis=0)
+        return None
+
+    def _crop(self, img: np.ndarray, center_px: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        cfg = self.config
+        r = cfg.tracking_roi_px
+        u0 = int(np.clip(round(center_px[0] - r / 2), 0, cfg.image_width_px - r))
+        v0 = int(np.clip(round(center_px[1] - r / 2), 0, cfg.image_height_px - r))
+        return np.ascontiguousarray(img[v0:v0 + r, u0:u0 + r]), np.array([u0, v0], np.int32)
+
+    def _update_tracking(self) -> None:
+        assert self._rig is not None and self._sim is not None
+        cfg = self.config
+        rng = self.np_random
+        if self._tracking_full_frame:
+            full = self._noisy(self._sim.render(self._rig.left), rng)
+            found = self._detect_marker_px(full)
+            if found is not None:
+                self._roi_center = found
+                self._tracking_full_frame = False
+            img, origin = self._crop(full, self._roi_center)
+        else:
+            r = cfg.tracking_roi_px
+            u0 = int(np.clip(round(self._roi_center[0] - r / 2), 0, cfg.image_width_px - r))
+            v0 = int(np.clip(round(self._roi_center[1] - r / 2), 0, cfg.image_height_px - r))
+            img = self._noisy(self._sim.render(self._rig.left.crop(u0, v0, r, r)), rng)
+            origin = np.array([u0, v0], np.int32)
+            found = self._detect_marker_px(img)
+            if found is None:
+                self._tracking_full_frame = True
+            else:
+                self._roi_center = found + origin
+        self._tracking_img, self._tracking_origin = img, origin
+        self._tracking_time = self._time_s
+
+    def _goal_distance(self, pose: np.ndarray) -> float:
+        assert self._terrain is not None
+        g = self._terrain.goal_xy_m
+        return float(math.hypot(pose[0] - g[0], pose[1] - g[1]))
+
+    def _termination(self, pose: np.ndarray, dist: float) -> str | None:
+        assert self._terrain is not None
+        cfg = self.config
+        if dist <= cfg.goal_radius_m:
+            return "goal_reached"
+        if abs(pose[3]) > TIPPED_ANGLE_RAD or abs(pose[4]) > TIPPED_ANGLE_RAD:
+            return "tipped_over"
+        if self._scorer.centre_kind(pose[0], pose[1]) == PIT and pose[2] < self._rest_z - TRAPPED_SINK_M:
+            return "trapped_in_pit"
+        half = cfg.arena_size_m / 2.0
+        if abs(pose[0]) > half - 0.05 or abs(pose[1]) > half - 0.05:
+            return "left_arena"
+        return None
+
+    def _observation(self, pose: np.ndarray) -> dict:
+        obs = {
+            "left": self._left.copy(),
+            "right": self._right.copy(),
+            "tracking": self._tracking_img.copy(),
+            "tracking_origin_px": self._tracking_origin.copy(),
+            "tracking_time_s": np.array([self._tracking_time], np.float32),
+            "odometry": self._odom.copy(),
+            "time_s": np.array([self._time_s], np.float32),
+        }
+        if self.config.privileged:
+            assert self._terrain is not None
+            obs["ugv_pose"] = np.array([pose[0], pose[1], pose[5]], np.float32)
+            obs["goal_xy"] = np.array(self._terrain.goal_xy_m, np.float32)
+        return obs
+
+
+__all__ = ["BASE_HEIGHT_M", "StereoPathEnv", "UGV_FOOTPRINT_RADIUS_M"]

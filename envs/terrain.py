@@ -1,0 +1,415 @@
+"""Procedural terrain: flat ground, hills and pits with steep flanks, blocks and walls.
+
+``generate(config, rng, footprint_radius_m)`` returns a :class:`Terrain` holding the ground truth of
+one scene: the height grid [m], a kind map (0 ground, 1 hill, 2 pit, 3 box), the start pose and goal,
+the box list, the goal distractors and the procedural ground texture. Every random draw comes from
+the ``rng`` passed in (the env's ``np_random``).
+
+Margins that keep "traversable" and "obstacle" unambiguous (see :class:`~envs.config.StereoPathConfig`):
+hill/pit flanks are linear ramps at least ``obstacle_min_flank_deg`` steep (2x the UGV's climbable
+slope) and hills/pits at least ``obstacle_min_relief_m`` high/deep (5x the climbable step), while the
+ground's undulation stays below ``ground_relief_m`` (<= half the climbable step) with slopes under 1 deg.
+
+Feasibility is checked on the truth at generation: start and goal lie in the free space of the
+obstacle mask eroded by the UGV footprint radius (plus a 5 cm margin), in one 8-connected component.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from envs.config import StereoPathConfig
+
+GROUND, HILL, PIT, BOX = 0, 1, 2, 3
+KIND_NAMES = {GROUND: "ground", HILL: "hill", PIT: "pit", BOX: "box"}
+
+BOX_RGB = (40, 75, 215)
+GOAL_RGB = (255, 215, 0)
+DISTRACTOR_RGB = (215, 40, 200)
+FEASIBILITY_MARGIN_M = 0.05
+
+
+@dataclass(frozen=True)
+class BoxObstacle:
+    center_xy_m: tuple[float, float]
+    size_xy_m: tuple[float, float]  # (length along its yaw, width)
+    yaw_rad: float
+    height_m: float
+    kind: str  # "block" or "wall"
+
+
+@dataclass(frozen=True)
+class Relief:
+    center_xy_m: tuple[float, float]
+    radius_m: float
+    height_m: float  # > 0 hill, < 0 pit
+    flank_width_m: float
+
+
+@dataclass(frozen=True)
+class Disc:
+    center_xy_m: tuple[float, float]
+    radius_m: float
+    rgb: tuple[int, int, int]
+
+
+@dataclass
+class Terrain:
+    """Ground truth of one scene (read by the env's scoring, evaluation code and tests only)."""
+
+    heights_m: np.ndarray  # (rows, cols) float64, row ~ y, col ~ x
+    kind: np.ndarray  # (rows, cols) uint8
+    cell_size_m: float
+    origin_m: tuple[float, float]  # world xy of the centre of cell [0, 0]
+    start_xy_m: tuple[float, float]
+    start_yaw_rad: float
+    goal_xy_m: tuple[float, float]
+    goal_radius_m: float
+    texture_rgb: np.ndarray  # (T, T, 3) uint8
+    boxes: list[BoxObstacle] = field(default_factory=list)
+    reliefs: list[Relief] = field(default_factory=list)
+    distractors: list[Disc] = field(default_factory=list)
+    free_for_ugv: np.ndarray | None = None  # bool: obstacle-free at the UGV footprint (+ margin)
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.heights_m.shape  # type: ignore[return-value]
+
+    @property
+    def size_m(self) -> tuple[float, float]:
+        rows, cols = self.heights_m.shape
+        return ((cols - 1) * self.cell_size_m, (rows - 1) * self.cell_size_m)
+
+    def world_to_cell(self, xy_m: np.ndarray) -> np.ndarray:
+        """(N, 2) world xy -> (N, 2) integer (row, col), not clipped."""
+        xy = np.atleast_2d(np.asarray(xy_m, dtype=float))
+        col = np.rint((xy[:, 0] - self.origin_m[0]) / self.cell_size_m).astype(int)
+        row = np.rint((xy[:, 1] - self.origin_m[1]) / self.cell_size_m).astype(int)
+        return np.stack([row, col], axis=1)
+
+    def kind_at(self, xy_m: np.ndarray) -> np.ndarray:
+        """Kind codes at world points; points outside the grid are reported as BOX (arena edge)."""
+        rc = self.world_to_cell(xy_m)
+        rows, cols = self.kind.shape
+        inside = (rc[:, 0] >= 0) & (rc[:, 0] < rows) & (rc[:, 1] >= 0) & (rc[:, 1] < cols)
+        out = np.full(len(rc), BOX, dtype=np.uint8)
+        out[inside] = self.kind[rc[inside, 0], rc[inside, 1]]
+        return out
+
+    def height_at(self, xy_m: np.ndarray) -> np.ndarray:
+        """Bilinear height [m] at world points (clamped to the grid's edge)."""
+        xy = np.atleast_2d(np.asarray(xy_m, dtype=float))
+        fc = (xy[:, 0] - self.origin_m[0]) / self.cell_size_m
+        fr = (xy[:, 1] - self.origin_m[1]) / self.cell_size_m
+        rows, cols = self.heights_m.shape
+        fc = np.clip(fc, 0, cols - 1.000001)
+        fr = np.clip(fr, 0, rows - 1.000001)
+        c0, r0 = np.floor(fc).astype(int), np.floor(fr).astype(int)
+        tc, tr = fc - c0, fr - r0
+        h = self.heights_m
+        return ((1 - tr) * ((1 - tc) * h[r0, c0] + tc * h[r0, c0 + 1])
+                + tr * ((1 - tc) * h[r0 + 1, c0] + tc * h[r0 + 1, c0 + 1]))
+
+    def obstacle_mask(self) -> np.ndarray:
+        return self.kind != GROUND
+
+
+# ------------------------------------------------------------------------------------------------
+def make_texture(rng: np.random.Generator, size_px: int) -> np.ndarray:
+    """Procedural earth-tone texture: multi-octave value noise, low saturation, strong local contrast."""
+    acc = np.zeros((size_px, size_px), np.float32)
+    tint = np.zeros_like(acc)
+    for scale, amp in ((3, 1.0), (6, 0.9), (12, 0.7), (24, 0.5), (64, 0.4)):
+        n = size_px // scale + 3
+        small = rng.standard_normal((n, n)).astype(np.float32)
+        acc += amp * cv2.resize(small, (size_px, size_px), interpolation=cv2.INTER_CUBIC)
+        if scale >= 24:
+            small2 = rng.standard_normal((n, n)).astype(np.float32)
+            tint += cv2.resize(small2, (size_px, size_px), interpolation=cv2.INTER_CUBIC)
+    lo, hi = np.percentile(acc, [1, 99])
+    val = np.clip((acc - lo) / (hi - lo), 0.0, 1.0)
+    t = np.clip(0.5 + 0.25 * tint / (np.abs(tint).max() + 1e-9), 0.0, 1.0)
+    dark = np.array([60, 52, 42], np.float32)
+    light_a = np.array([196, 178, 142], np.float32)  # sand
+    light_b = np.array([150, 160, 120], np.float32)  # dry grass
+    light = light_a[None, None, :] * t[..., None] + light_b[None, None, :] * (1 - t[..., None])
+    rgb = dark[None, None, :] + (light - dark[None, None, :]) * val[..., None]
+    return np.clip(rgb, 0, 255).astype(np.uint8)
+
+
+def _rect_mask(xs: np.ndarray, ys: np.ndarray, box: BoxObstacle, pad_m: float = 0.0) -> np.ndarray:
+    c, s = math.cos(box.yaw_rad), math.sin(box.yaw_rad)
+    dx, dy = xs - box.center_xy_m[0], ys - box.center_xy_m[1]
+    lx = c * dx + s * dy
+    ly = -s * dx + c * dy
+    return (np.abs(lx) <= box.size_xy_m[0] / 2 + pad_m) & (np.abs(ly) <= box.size_xy_m[1] / 2 + pad_m)
+
+
+def _box_radius(box: BoxObstacle) -> float:
+    return 0.5 * math.hypot(*box.size_xy_m)
+
+
+def free_space_for_footprint(kind: np.ndarray, cell_size_m: float, footprint_radius_m: float) -> np.ndarray:
+    """Cells whose centre is farther than footprint radius (+ margin) from any obstacle or the arena edge."""
+    free = (kind == GROUND).astype(np.uint8)
+    free[0, :] = free[-1, :] = free[:, 0] = free[:, -1] = 0
+    dist_cells = cv2.distanceTransform(free, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    return dist_cells * cell_size_m > footprint_radius_m + FEASIBILITY_MARGIN_M
+
+
+def connected(free: np.ndarray, a_rc: tuple[int, int], b_rc: tuple[int, int]) -> bool:
+    rows, cols = free.shape
+    for r, c in (a_rc, b_rc):
+        if not (0 <= r < rows and 0 <= c < cols and free[r, c]):
+            return False
+    _, labels = cv2.connectedComponents(free.astype(np.uint8), connectivity=8)
+    return bool(labels[a_rc] == labels[b_rc])
+
+
+def _uniform(rng: np.random.Generator, rng_pair: tuple[float, float]) -> float:
+    return float(rng.uniform(rng_pair[0], rng_pair[1])) if rng_pair[1] > rng_pair[0] else float(rng_pair[0])
+
+
+def _randint(rng: np.random.Generator, pair: tuple[int, int]) -> int:
+    return int(rng.integers(pair[0], pair[1] + 1))
+
+
+class _Placer:
+    """Keeps the placed features' discs apart and away from start and goal."""
+
+    def __init__(self, half_m: float, start: np.ndarray, goal: np.ndarray, keepout_m: float):
+        self.half = half_m
+        self.discs: list[tuple[np.ndarray, float]] = [(start, keepout_m), (goal, keepout_m)]
+
+    def fits(self, center: np.ndarray, radius: float, gap_m: float = 0.15) -> bool:
+        if np.any(np.abs(center) > self.half - radius - 0.1):
+            return False
+        return all(np.linalg.norm(center - c) >= radius + r + gap_m for c, r in self.discs)
+
+    def add(self, center: np.ndarray, radius: float) -> None:
+        self.discs.append((center, radius))
+
+
+def _make_relief(cfg: StereoPathConfig, rng: np.random.Generator, center: np.ndarray, is_hill: bool) -> Relief:
+    radius = _uniform(rng, cfg.relief_radius_m)
+    mag = _uniform(rng, cfg.hill_height_m if is_hill else cfg.pit_depth_m)
+    slope = math.radians(_uniform(rng, cfg.flank_slope_deg))
+    flank = min(mag / math.tan(slope), 0.6 * radius)  # never shallower than the sampled slope
+    return Relief((float(center[0]), float(center[1])), radius, mag if is_hill else -mag, flank)
+
+
+def _make_box(cfg: StereoPathConfig, rng: np.random.Generator, center: np.ndarray, wall: bool,
+              yaw: float | None = None) -> BoxObstacle:
+    if wall:
+        size = (_uniform(rng, cfg.wall_length_m), cfg.wall_thickness_m)
+    else:
+        size = (_uniform(rng, cfg.block_size_m), _uniform(rng, cfg.block_size_m))
+    yaw_rad = float(rng.uniform(-math.pi, math.pi)) if yaw is None else yaw
+    return BoxObstacle((float(center[0]), float(center[1])), size, yaw_rad, _uniform(rng, cfg.block_height_m),
+                       "wall" if wall else "block")
+
+
+def _try_generate(cfg: StereoPathConfig, rng: np.random.Generator, footprint_radius_m: float) -> Terrain | None:
+    half = cfg.arena_size_m / 2.0
+    cell = cfg.terrain_cell_m
+    n = int(round(cfg.arena_size_m / cell)) + 1
+    coords = -half + cell * np.arange(n)
+    xs, ys = np.meshgrid(coords, coords)  # xs[row, col] = x(col), ys[row, col] = y(row)
+
+    # start and goal -------------------------------------------------------------------------------
+    edge = 0.9 + footprint_radius_m
+    for _ in range(200):
+        theta = rng.uniform(-math.pi, math.pi)
+        sep = _uniform(rng, cfg.start_goal_separation_m)
+        mid = rng.uniform(-1.5, 1.5, size=2)
+        d = np.array([math.cos(theta), math.sin(theta)])
+        start, goal = mid - 0.5 * sep * d, mid + 0.5 * sep * d
+        if np.all(np.abs(start) <= half - edge) and np.all(np.abs(goal) <= half - edge):
+            break
+    else:
+        return None
+    start_yaw = float(rng.uniform(-math.pi, math.pi))
+    line_dir = (goal - start) / np.linalg.norm(goal - start)
+    normal = np.array([-line_dir[1], line_dir[0]])
+    keepout = footprint_radius_m + cfg.goal_radius_m + 0.5
+    placer = _Placer(half, start, goal, keepout)
+
+    n_hills, n_pits = _randint(rng, cfg.n_hills), _randint(rng, cfg.n_pits)
+    n_blocks, n_walls = _randint(rng, cfg.n_blocks), _randint(rng, cfg.n_walls)
+    reliefs: list[Relief] = []
+    boxes: list[BoxObstacle] = []
+
+    # features deliberately across the straight start-goal line -------------------------------------
+    if n_hills + n_pits > 0 and rng.random() < cfg.p_relief_on_line:
+        is_hill = bool(n_hills > 0 and (n_pits == 0 or rng.random() < 0.5))
+        for _ in range(20):
+            t = rng.uniform(0.3, 0.7)
+            center = start + t * (goal - start)
+            rel = _make_relief(cfg, rng, center + normal * rng.uniform(-0.3, 0.3) * cfg.relief_radius_m[0],
+                               is_hill)
+            c = np.array(rel.center_xy_m)
+            if placer.fits(c, rel.radius_m):
+                placer.add(c, rel.radius_m)
+                reliefs.append(rel)
+                if is_hill:
+                    n_hills -= 1
+                else:
+                    n_pits -= 1
+                break
+    if n_blocks + n_walls > 0 and rng.random() < cfg.p_box_on_line:
+        wall = bool(n_walls > 0 and (n_blocks == 0 or rng.random() < 0.5))
+        for _ in range(20):
+            t = rng.uniform(0.25, 0.75)
+            center = start + t * (goal - start) + normal * rng.uniform(-0.2, 0.2)
+            yaw = math.atan2(normal[1], normal[0]) + rng.uniform(-0.4, 0.4)
+            box = _make_box(cfg, rng, center, wall, yaw)
+            if placer.fits(np.array(box.center_xy_m), _box_radius(box)):
+                placer.add(np.array(box.center_xy_m), _box_radius(box))
+                boxes.append(box)
+                if wall:
+                    n_walls -= 1
+                else:
+                    n_blocks -= 1
+                break
+
+    # the rest anywhere ----------------------------------------------------------------------------
+    todo = ["hill"] * n_hills + ["pit"] * n_pits + ["block"] * n_blocks + ["wall"] * n_walls
+    for what in todo:
+        for _ in range(40):
+            center = rng.uniform(-half + 0.8, half - 0.8, size=2)
+            if what in ("hill", "pit"):
+                rel = _make_relief(cfg, rng, center, what == "hill")
+                if placer.fits(center, rel.radius_m):
+                    placer.add(center, rel.radius_m)
+                    reliefs.append(rel)
+                    break
+            else:
+                box = _make_box(cfg, rng, center, what == "wall")
+                if placer.fits(center, _box_radius(box)):
+                    placer.add(center, _box_radius(box))
+                    boxes.append(box)
+                    break
+
+    # heights and kinds ------------------------------------------------------------------------------
+    heights = np.zeros((n, n))
+    k1, k2 = rng.uniform(0.3, 0.8, size=2), rng.uniform(0, 2 * math.pi, size=2)
+    heights += cfg.ground_relief_m * 0.5 * (np.sin(k1[0] * xs + k2[0]) + np.sin(k1[1] * ys + k2[1]))
+    kind = np.zeros((n, n), np.uint8)
+    for rel in reliefs:
+        r = np.hypot(xs - rel.center_xy_m[0], ys - rel.center_xy_m[1])
+        ramp = np.clip((rel.radius_m - r) / rel.flank_width_m, 0.0, 1.0)
+        heights += rel.height_m * ramp
+        kind[r < rel.radius_m] = HILL if rel.height_m > 0 else PIT
+    for box in boxes:
+        kind[_rect_mask(xs, ys, box)] = BOX
+
+    free = free_space_for_footprint(kind, cell, footprint_radius_m)
+    t = Terrain(heights, kind, cell, (-half, -half), (float(start[0]), float(start[1])), start_yaw,
+                (float(goal[0]), float(goal[1])), cfg.goal_radius_m, np.zeros((1, 1, 3), np.uint8),
+                boxes, reliefs, [], free)
+    rc = t.world_to_cell(np.stack([start, goal]))
+    if not connected(free, tuple(rc[0]), tuple(rc[1])):
+        return None
+
+    # goal distractors on free ground, away from the goal ------------------------------------------------
+    distractors: list[Disc] = []
+    for i in range(cfg.n_distractors):
+        for _ in range(50):
+            c = rng.uniform(-half + 0.8, half - 0.8, size=2)
+            if i % 2 == 0:  # same radius, another colour
+                disc = Disc((float(c[0]), float(c[1])), cfg.goal_radius_m, DISTRACTOR_RGB)
+            else:  # goal colour, a radius outside the goal detector's band (too small)
+                disc = Disc((float(c[0]), float(c[1])), 0.4 * cfg.goal_radius_m, GOAL_RGB)
+            if np.linalg.norm(c - goal) < 1.5 or np.linalg.norm(c - start) < 1.0:
+                continue
+            rr = t.world_to_cell(c[None])[0]
+            pad = int(math.ceil((disc.radius_m + 0.1) / cell))
+            r0, c0 = max(rr[0] - pad, 0), max(rr[1] - pad, 0)
+            if np.any(kind[r0:rr[0] + pad + 1, c0:rr[1] + pad + 1] != GROUND):
+                continue
+            if any(np.hypot(c[0] - d.center_xy_m[0], c[1] - d.center_xy_m[1]) < 1.0 for d in distractors):
+                continue
+            distractors.append(disc)
+            break
+    t.distractors = distractors
+    t.texture_rgb = make_texture(rng, cfg.texture_px)
+    return t
+
+
+def generate(cfg: StereoPathConfig, rng: np.random.Generator, footprint_radius_m: float) -> Terrain:
+    """A feasible random scene, or a user heightmap classified by slope and step (``cfg.heightmap``)."""
+    if cfg.heightmap is not None:
+        return from_heightmap(cfg, rng, footprint_radius_m)
+    for _ in range(100):
+        t = _try_generate(cfg, rng, footprint_radius_m)
+        if t is not None:
+            return t
+    raise RuntimeError(
+        "no feasible scene in 100 attempts: the configuration packs too many obstacles into the arena "
+        f"(n_hills={cfg.n_hills}, n_pits={cfg.n_pits}, n_blocks={cfg.n_blocks}, n_walls={cfg.n_walls})"
+    )
+
+
+def classify_heightmap(heights_m: np.ndarray, cell_size_m: float, climbable_slope_deg: float,
+                       climbable_step_m: float) -> np.ndarray:
+    """Kind map of a user heightmap: obstacles where slope or step exceed the UGV's capability.
+
+    Obstacle cells above the median ground level are hills, below it pits.
+    """
+    h = np.asarray(heights_m, dtype=float)
+    gy, gx = np.gradient(h, cell_size_m)
+    slope = np.degrees(np.arctan(np.hypot(gx, gy)))
+    step = np.zeros_like(h)  # largest height difference to a 4-neighbour [m]
+    dr = np.abs(np.diff(h, axis=0))
+    dc = np.abs(np.diff(h, axis=1))
+    step[:-1, :] = np.maximum(step[:-1, :], dr)
+    step[1:, :] = np.maximum(step[1:, :], dr)
+    step[:, :-1] = np.maximum(step[:, :-1], dc)
+    step[:, 1:] = np.maximum(step[:, 1:], dc)
+    obstacle = (slope > climbable_slope_deg) | (step > climbable_step_m)
+    ground_level = np.median(h[~obstacle]) if np.any(~obstacle) else np.median(h)
+    kind = np.zeros(h.shape, np.uint8)
+    kind[obstacle & (h >= ground_level)] = HILL
+    kind[obstacle & (h < ground_level)] = PIT
+    return kind
+
+
+def from_heightmap(cfg: StereoPathConfig, rng: np.random.Generator, footprint_radius_m: float) -> Terrain:
+    hm = np.asarray(cfg.heightmap, dtype=float)
+    if hm.shape[0] != hm.shape[1]:
+        raise ValueError(f"heightmap must be square (got shape {hm.shape}); pad it with flat ground")
+    cell = float(cfg.heightmap_cell_m)  # type: ignore[arg-type]
+    size = (hm.shape[0] - 1) * cell
+    if abs(size - cfg.arena_size_m) > 1e-6:
+        raise ValueError(
+            f"heightmap spans {size:.3f} m but arena_size_m={cfg.arena_size_m}: set arena_size_m to "
+            "(side - 1) * heightmap_cell_m"
+        )
+    kind = classify_heightmap(hm, cell, cfg.ugv_climbable_slope_deg, cfg.ugv_climbable_step_m)
+    free = free_space_for_footprint(kind, cell, footprint_radius_m)
+    half = size / 2.0
+    t = Terrain(hm - 0.0, kind, cell, (-half, -half), (0.0, 0.0), 0.0, (0.0, 0.0), cfg.goal_radius_m,
+                np.zeros((1, 1, 3), np.uint8), free_for_ugv=free)
+    free_idx = np.argwhere(free)
+    if len(free_idx) < 2:
+        raise ValueError("heightmap leaves no free ground for the UGV footprint")
+    _, labels = cv2.connectedComponents(free.astype(np.uint8), connectivity=8)
+    for _ in range(500):
+        a, b = free_idx[rng.integers(len(free_idx), size=2)]
+        pa = np.array([t.origin_m[0] + a[1] * cell, t.origin_m[1] + a[0] * cell])
+        pb = np.array([t.origin_m[0] + b[1] * cell, t.origin_m[1] + b[0] * cell])
+        if labels[tuple(a)] == labels[tuple(b)] and np.linalg.norm(pa - pb) >= 0.5 * size:
+            t.start_xy_m, t.goal_xy_m = (float(pa[0]), float(pa[1])), (float(pb[0]), float(pb[1]))
+            t.start_yaw_rad = float(rng.uniform(-math.pi, math.pi))
+            break
+    else:
+        raise ValueError("heightmap has no pair of connected free cells at least half the arena apart")
+    if cfg.heightmap_texture is not None:
+        t.texture_rgb = np.ascontiguousarray(cfg.heightmap_texture)
+    else:
+        t.texture_rgb = make_texture(rng, cfg.texture_px)
+    return t
