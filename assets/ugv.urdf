@@ -2,6 +2,7 @@
 <!-- StereoPath differential-drive UGV.
      base_link origin = chassis centre, 0.10 m above the ground when resting; +x forward, +y left.
      Chassis 0.40 x 0.32 x 0.12 m; driven wheels r = 0.07 m at y = +-0.185 (track 0.37 m); rear caster.
+     Wheel collisions are spheres of the wheel radius: cheap, smooth contacts on the heightfield.
      marker_top: a UV-mapped 0.32 m white quad whose texture (the ArUco marker) the env applies. -->
 <robot name="stereopath_ugv">
   <material name="chassis_grey"><color rgba="0.25 0.25 0.27 1"/></material>
@@ -28,8 +29,7 @@
       <material name="wheel_black"/>
     </visual>
     <collision>
-      <origin xyz="0 0 0" rpy="1.5707963 0 0"/>
-      <geometry><cylinder radius="0.07" length="0.04"/></geometry>
+      <geometry><sphere radius="0.07"/></geometry>
     </collision>
   </link>
   <link name="right_wheel">
@@ -40,8 +40,7 @@
       <material name="wheel_black"/>
     </visual>
     <collision>
-      <origin xyz="0 0 0" rpy="1.5707963 0 0"/>
-      <geometry><cylinder radius="0.07" length="0.04"/></geometry>
+      <geometry><sphere radius="0.07"/></geometry>
     </collision>
   </link>
   <link name="caster">

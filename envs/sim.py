@@ -50,7 +50,7 @@ class Sim:
         c.resetSimulation()
         c.setGravity(0, 0, -9.81)
         c.setTimeStep(1.0 / self.physics_hz)
-        c.setPhysicsEngineParameter(numSolverIterations=30, deterministicOverlappingPairs=1)
+        c.setPhysicsEngineParameter(numSolverIterations=10, deterministicOverlappingPairs=1)
         self._bodies.clear()
         self._joints.clear()
 
@@ -73,27 +73,15 @@ class Sim:
             shapeType=pybullet.GEOM_HEIGHTFIELD, meshScale=[cell, cell, 1.0],
             heightfieldData=h.reshape(-1).tolist(), numHeightfieldRows=cols, numHeightfieldColumns=rows,
         )
-        # a visual mesh on the same grid, with planar UVs so one texture covers ground, hills and pits
-        xs = terrain.origin_m[0] + cell * np.arange(cols)
-        ys = terrain.origin_m[1] + cell * np.arange(rows)
-        gx, gy = np.meshgrid(xs, ys)
-        verts = np.stack([gx, gy, h - zmid], axis=-1).reshape(-1, 3)
-        size_x, size_y = xs[-1] - xs[0], ys[-1] - ys[0]
-        uvs = np.stack([(gx - xs[0]) / size_x, (gy - ys[0]) / size_y], axis=-1).reshape(-1, 2)
-        idx = np.arange(rows * cols).reshape(rows, cols)
-        a, b = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel()
-        d, e = idx[1:, :-1].ravel(), idx[1:, 1:].ravel()
-        tris = np.stack([np.stack([a, b, e], 1), np.stack([a, e, d], 1)], 1).reshape(-1)
-        normals = np.tile([0.0, 0.0, 1.0], (len(verts), 1))
-        vis = c.createVisualShape(
-            shapeType=pybullet.GEOM_MESH, vertices=verts.tolist(), indices=tris.astype(int).tolist(),
-            uvs=uvs.tolist(), normals=normals.tolist(), rgbaColor=[1, 1, 1, 1],
-        )
+        # the heightfield's own visual mesh carries the texture once across the whole field (planar
+        # UVs), so one texture covers ground, hills and pits alike
+        size_x, size_y = (cols - 1) * cell, (rows - 1) * cell
         center = (terrain.origin_m[0] + size_x / 2, terrain.origin_m[1] + size_y / 2, zmid)
-        body = c.createMultiBody(0, shape, vis, basePosition=center)
+        body = c.createMultiBody(0, shape, basePosition=center)
         tex_path = self._tmp / "ground.png"
-        # TinyRenderer samples texture row 0 at v = 1 (north, +y): texture row 0 = the image top
-        cv2.imwrite(str(tex_path), cv2.cvtColor(np.ascontiguousarray(terrain.texture_rgb),
+        # the heightfield maps the texture rotated by 180 deg (row 0 south, column 0 east); rotate it so
+        # that texture row 0 lies north (+y, the image top) and column 0 west, as the drone sees it
+        cv2.imwrite(str(tex_path), cv2.cvtColor(np.ascontiguousarray(terrain.texture_rgb[::-1, ::-1]),
                                                 cv2.COLOR_RGB2BGR), [cv2.IMWRITE_PNG_COMPRESSION, 1])
         tex = c.loadTexture(str(tex_path))
         c.changeVisualShape(body, -1, textureUniqueId=tex, rgbaColor=[1, 1, 1, 1])

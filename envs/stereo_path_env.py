@@ -71,6 +71,9 @@ class StereoPathEnv(gym.Env):
     ``collisions`` {pit, hill, box} (distinct entries / contacts), ``optimal_length_m`` (shortest
     feasible route for the footprint on the truth), ``barn_score``.
 
+    **Reset options**: ``{"ugv_pose": (x, y, yaw)}`` puts the UGV there instead of the generated start
+    (scripted scenarios and tests; the generator's feasibility guarantee then no longer applies).
+
     **Ground truth** for evaluation code and tests: ``env.unwrapped.ground_truth()``.
 
     **Rendering**: ``render_mode="rgb_array"`` returns a 400x400 top view with the UGV's trail.
@@ -120,6 +123,17 @@ class StereoPathEnv(gym.Env):
             raise RuntimeError("the env is closed")
         cfg, rng, sim = self.config, self.np_random, self._sim
         terrain = generate(cfg, rng, UGV_FOOTPRINT_RADIUS_M)
+        if options:
+            unknown = set(options) - {"ugv_pose"}
+            if unknown:
+                raise ValueError(f"unknown reset option(s) {sorted(unknown)}; allowed: ['ugv_pose']")
+            if "ugv_pose" in options:
+                pose = np.asarray(options["ugv_pose"], dtype=float)
+                half = cfg.arena_size_m / 2.0
+                if pose.shape != (3,) or not np.all(np.isfinite(pose)) or np.any(np.abs(pose[:2]) > half - 0.3):
+                    raise ValueError(f"options['ugv_pose'] must be finite (x, y, yaw) with |x|, |y| <= {half - 0.3} m")
+                terrain.start_xy_m = (float(pose[0]), float(pose[1]))
+                terrain.start_yaw_rad = float(pose[2])
         self._terrain = terrain
         sim.reset_world()
         sim.load_terrain(terrain)

@@ -358,7 +358,8 @@ def classify_heightmap(heights_m: np.ndarray, cell_size_m: float, climbable_slop
                        climbable_step_m: float) -> np.ndarray:
     """Kind map of a user heightmap: obstacles where slope or step exceed the UGV's capability.
 
-    Obstacle cells above the median ground level are hills, below it pits.
+    Obstacle cells, and traversable patches enclosed by them, are hills above the median ground level
+    and pits below it.
     """
     h = np.asarray(heights_m, dtype=float)
     gy, gx = np.gradient(h, cell_size_m)
@@ -371,10 +372,18 @@ def classify_heightmap(heights_m: np.ndarray, cell_size_m: float, climbable_slop
     step[:, :-1] = np.maximum(step[:, :-1], dc)
     step[:, 1:] = np.maximum(step[:, 1:], dc)
     obstacle = (slope > climbable_slope_deg) | (step > climbable_step_m)
-    ground_level = np.median(h[~obstacle]) if np.any(~obstacle) else np.median(h)
+    # traversable patches cut off from the main ground by obstacle cells (a plateau's top, a pit's
+    # floor) belong to that hill or pit: only the largest traversable component is ground
+    n_labels, labels = cv2.connectedComponents((~obstacle).astype(np.uint8), connectivity=4)
+    if n_labels > 1:
+        sizes = np.bincount(labels[~obstacle].ravel(), minlength=n_labels)
+        ground = labels == int(np.argmax(sizes[1:]) + 1)
+    else:
+        ground = ~obstacle
+    ground_level = np.median(h[ground]) if np.any(ground) else np.median(h)
     kind = np.zeros(h.shape, np.uint8)
-    kind[obstacle & (h >= ground_level)] = HILL
-    kind[obstacle & (h < ground_level)] = PIT
+    kind[~ground & (h >= ground_level)] = HILL
+    kind[~ground & (h < ground_level)] = PIT
     return kind
 
 
