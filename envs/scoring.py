@@ -12,13 +12,13 @@ length on the truth divided by the UGV's maximum speed.
 
 from __future__ import annotations
 
-import heapq
 import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from envs.terrain import BOX, HILL, PIT, Terrain
+from planning.astar import astar_grid_kernel
 
 
 def footprint_points_body(length_m: float = 0.40, width_m: float = 0.41, n: int = 5) -> np.ndarray:
@@ -33,43 +33,16 @@ def geodesic_length_m(free: np.ndarray, cell_size_m: float, start_rc: tuple[int,
                       goal_rc: tuple[int, int]) -> float:
     """Shortest 8-connected route length [m] through ``free`` cells (no corner cutting); inf if none.
 
-    Evaluation only (the optimal-length reference of the score). A* with the octile heuristic
-    (Hart, Nilsson and Raphael 1968).
+    Evaluation only (the optimal-length reference of the score): the planning package's compiled,
+    optimal A* (``planning.astar``) on the truth's free space, which already accounts for the footprint.
     """
     rows, cols = free.shape
-    if not (free[start_rc] and free[goal_rc]):
-        return math.inf
-    sq2 = math.sqrt(2.0)
-    gr, gc = goal_rc
-
-    def h(r: int, c: int) -> float:
-        dr, dc = abs(r - gr), abs(c - gc)
-        return (dr + dc) + (sq2 - 2) * min(dr, dc)
-
-    g = np.full(free.shape, np.inf)
-    g[start_rc] = 0.0
-    closed = np.zeros(free.shape, bool)
-    heap = [(h(*start_rc), 0.0, start_rc[0], start_rc[1])]
-    moves = [(-1, 0, 1.0), (1, 0, 1.0), (0, -1, 1.0), (0, 1, 1.0),
-             (-1, -1, sq2), (-1, 1, sq2), (1, -1, sq2), (1, 1, sq2)]
-    while heap:
-        _, gcur, r, c = heapq.heappop(heap)
-        if closed[r, c]:
-            continue
-        if (r, c) == goal_rc:
-            return gcur * cell_size_m
-        closed[r, c] = True
-        for dr, dc, w in moves:
-            nr, nc = r + dr, c + dc
-            if not (0 <= nr < rows and 0 <= nc < cols) or not free[nr, nc] or closed[nr, nc]:
-                continue
-            if dr and dc and not (free[r + dr, c] and free[r, c + dc]):
-                continue
-            ng = gcur + w
-            if ng < g[nr, nc]:
-                g[nr, nc] = ng
-                heapq.heappush(heap, (ng + h(nr, nc), ng, nr, nc))
-    return math.inf
+    for r, c in (start_rc, goal_rc):
+        if not (0 <= r < rows and 0 <= c < cols and free[r, c]):
+            return math.inf
+    path, cost_cells, _ = astar_grid_kernel(~free, int(start_rc[0]), int(start_rc[1]), int(goal_rc[0]),
+                                            int(goal_rc[1]), False)
+    return float(cost_cells) * cell_size_m if len(path) else math.inf
 
 
 @dataclass

@@ -1,0 +1,33 @@
+"""Path planners behind one interface: ``make_planner(name).plan(problem) -> PlanResult``.
+
+Planners: "image_based" (the paper's visibility graph over corners, with grid clearance),
+"image_based_paper" (paper-faithful), "astar", "prm", "theta_star", and OMPL's planners
+("ompl_prm", "ompl_rrtstar", ...) when the optional ``ompl`` package is installed.
+"""
+
+from planning.astar import AStarPlanner
+from planning.image_based import ImageBasedPlanner
+from planning.inflate import inflate_occupancy
+from planning.ompl_adapter import OMPLPlanner, ompl_available
+from planning.prm import PRMPlanner
+from planning.problem import Features, GridMap, Planner, PlanProblem, PlanResult, polyline_length_m
+from planning.registry import available_planners, make_planner
+from planning.theta_star import ThetaStarPlanner
+
+__all__ = [
+    "AStarPlanner",
+    "Features",
+    "GridMap",
+    "ImageBasedPlanner",
+    "OMPLPlanner",
+    "PRMPlanner",
+    "PlanProblem",
+    "PlanResult",
+    "Planner",
+    "ThetaStarPlanner",
+    "available_planners",
+    "inflate_occupancy",
+    "make_planner",
+    "ompl_available",
+    "polyline_length_m",
+]

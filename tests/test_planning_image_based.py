@@ -1,0 +1,195 @@
+"""The paper's lambda test, clearance, corner lifting and the visibility-graph planner."""
+
+from __future__ import annotations
+
+import heapq
+import math
+
+import numpy as np
+import pytest
+
+from planning import Features, GridMap, PlanProblem, make_planner
+from planning.inflate import inflate_occupancy
+from planning.path_check import dense_samples, path_is_collision_free
+from planning.visibility import (
+    edges_clear_of_segments,
+    lambda_parameters,
+    lift_corners,
+    segment_distance,
+    segments_intersect,
+)
+
+
+def orient(a, b, c):
+    ab, ac = b - a, c - a
+    return np.sign(ab[..., 0] * ac[..., 1] - ab[..., 1] * ac[..., 0])
+
+
+def test_lambda_values_on_a_known_crossing() -> None:
+    p1, q1 = np.array([0.0, 0.0]), np.array([2.0, 2.0])
+    p2, q2 = np.array([0.0, 2.0]), np.array([2.0, 0.0])
+    lam1, lam2, _ = lambda_parameters(p1, q1, p2, q2)
+    assert lam1 == pytest.approx(0.5) and lam2 == pytest.approx(0.5)
+    assert segments_intersect(p1, q1, p2, q2)
+    # moved apart: the lines still meet but outside [0, 1] for lambda2
+    lam1, lam2, _ = lambda_parameters(p1, q1, p2 + 3.0, q2 + 3.0)
+    assert not (0 <= lam2 <= 1) or not (0 <= lam1 <= 1)
+    assert not segments_intersect(p1, q1, p2 + 3.0, q2 + 3.0)
+
+
+def test_lambda_test_matches_orientation_test_on_random_segments() -> None:
+    rng = np.random.default_rng(3)
+    p1, q1, p2, q2 = (rng.uniform(-1, 1, (5000, 2)) for _ in range(4))
+    expected = (orient(p1, q1, p2) != orient(p1, q1, q2)) & (orient(p2, q2, p1) != orient(p2, q2, q1))
+    assert np.array_equal(segments_intersect(p1, q1, p2, q2), expected)
+
+
+def test_touching_and_parallel_cases() -> None:
+    a, b = np.array([0.0, 0.0]), np.array([1.0, 0.0])
+    assert segments_intersect(a, b, np.array([1.0, 0.0]), np.array([1.0, 1.0]))  # lambda = 1 is included
+    assert segments_intersect(a, b, np.array([0.5, 0.0]), np.array([2.0, 0.0]))  # collinear overlap
+    assert not segments_intersect(a, b, np.array([0.0, 0.1]), np.array([1.0, 0.1]))  # parallel apart
+    assert not segments_intersect(a, b, np.array([1.5, 0.0]), np.array([2.0, 0.0]))  # collinear apart
+
+
+def test_segment_distance_matches_dense_sampling() -> None:
+    rng = np.random.default_rng(4)
+    for _ in range(200):
+        p1, q1, p2, q2 = rng.uniform(-1, 1, (4, 2))
+        s1 = dense_samples(np.array([p1, q1]), 0.002)
+        s2 = dense_samples(np.array([p2, q2]), 0.002)
+        brute = np.min(np.hypot(s1[:, None, 0] - s2[None, :, 0], s1[:, None, 1] - s2[None, :, 1]))
+        d = float(segment_distance(p1, q1, p2, q2))
+        assert d <= brute + 1e-12 and brute - d < 0.003
+
+
+def test_clearance_fattens_the_segments() -> None:
+    seg = np.array([[[0.0, 0.0], [1.0, 0.0]]])
+    start, end = np.array([[0.5, 0.2]]), np.array([[0.5, 1.0]])  # passes 0.2 m above the segment
+    assert not edges_clear_of_segments(start, end, seg, 0.29)[0]
+    assert edges_clear_of_segments(start, end, seg, 0.1)[0]
+    assert not edges_clear_of_segments(np.array([[0.5, -1.0]]), end, seg, 0.0)[0]  # crosses
+
+
+def test_lift_corners_moves_box_corners_out_along_the_bisector() -> None:
+    box = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
+    segs = np.stack([box, np.roll(box, -1, axis=0)], axis=1)
+    lifted, ok = lift_corners(box, segs, 0.3)
+    assert ok.all()
+    d = np.min(np.stack([segment_distance(lifted[:, None], lifted[:, None], segs[None, :, 0], segs[None, :, 1])]),
+               axis=(0, 2))
+    assert np.all(d >= 0.3 * (1 - 1e-6))
+    centre = np.array([0.5, 0.5])
+    assert np.all(np.hypot(*(lifted - centre).T) > np.hypot(*(box - centre).T))  # outward
+    assert np.allclose(np.abs(lifted[0] - box[0]), np.abs(lifted[0] - box[0])[0])  # along the diagonal
+
+
+def box_scene(radius: float, with_box_in_map: bool = True):
+    occ = np.zeros((60, 60), dtype=bool)
+    if with_box_in_map:
+        occ[20:40, 25:35] = True
+    grid = GridMap(occ, 0.1, (0.0, 0.0))
+    corners = grid.cell_to_world(np.array([[19.5, 24.5], [19.5, 34.5], [39.5, 34.5], [39.5, 24.5]]))
+    segs = np.stack([corners, np.roll(corners, -1, axis=0)], axis=1)
+    return grid, Features(corners, segs)
+
+
+def test_paper_planner_goes_around_the_box_with_clearance() -> None:
+    grid, feats = box_scene(0.29)
+    problem = PlanProblem(grid, grid, (0.5, 3.0), (5.5, 3.0), 0.29, features=feats, map_kind="depth-blind")
+    r = make_planner("image_based_paper").plan(problem)
+    assert r.success, r.reason
+    assert r.waypoints_m.shape[0] == 4  # start, two lifted corners, goal
+    segs = feats.segments_m
+    for a, b in zip(r.waypoints_m[:-1], r.waypoints_m[1:], strict=True):
+        assert np.all(segment_distance(a, b, segs[:, 0], segs[:, 1]) >= 0.29)
+    blocked = inflate_occupancy(grid.occupied, 0.29, 0.1)
+    assert path_is_collision_free(grid, blocked, r.waypoints_m)
+
+
+def test_paper_config_trusts_features_default_config_checks_the_map() -> None:
+    """An obstacle perception gave no edges for: the paper's planner drives through it, ours not."""
+    occ = np.zeros((60, 60), dtype=bool)
+    occ[20:40, 25:35] = True
+    grid = GridMap(occ, 0.1, (0.0, 0.0))
+    no_edges = Features(np.array([[3.0, 0.6]]), np.zeros((0, 2, 2)))
+    problem = PlanProblem(grid, None, (0.5, 3.0), (5.5, 3.0), 0.29, features=no_edges)
+    blocked = inflate_occupancy(grid.occupied, 0.29, 0.1)
+    paper = make_planner("image_based_paper").plan(problem)
+    assert paper.success and paper.waypoints_m.shape[0] == 2
+    assert not path_is_collision_free(grid, blocked, paper.waypoints_m)
+    default = make_planner("image_based").plan(problem)
+    assert default.success, default.reason
+    assert path_is_collision_free(grid, blocked, default.waypoints_m)
+    assert default.stats["grid_corners"] > 0
+
+
+def full_graph_dijkstra(nodes: np.ndarray, segs: np.ndarray, radius: float) -> float:
+    n = nodes.shape[0]
+    ii, jj = np.triu_indices(n, 1)
+    ok = edges_clear_of_segments(nodes[ii], nodes[jj], segs, radius)
+    adj: list[list[tuple[int, float]]] = [[] for _ in range(n)]
+    for i, j in zip(ii[ok], jj[ok], strict=True):
+        w = float(np.hypot(*(nodes[i] - nodes[j])))
+        adj[i].append((j, w))
+        adj[j].append((i, w))
+    dist = [math.inf] * n
+    dist[0] = 0.0
+    heap = [(0.0, 0)]
+    while heap:
+        d, u = heapq.heappop(heap)
+        if d > dist[u]:
+            continue
+        for v, w in adj[u]:
+            if d + w < dist[v]:
+                dist[v] = d + w
+                heapq.heappush(heap, (d + w, v))
+    return dist[1]
+
+
+def test_lazy_search_equals_full_visibility_graph_shortest_path() -> None:
+    rng = np.random.default_rng(12)
+    for trial in range(15):
+        starts = rng.uniform(0.5, 9.5, (12, 2))
+        angles = rng.uniform(0, np.pi, 12)
+        half = rng.uniform(0.3, 1.5, 12)[:, None] * np.column_stack([np.cos(angles), np.sin(angles)])
+        segs = np.stack([starts - half, starts + half], axis=1)
+        corners = rng.uniform(0.0, 10.0, (60, 2))
+        start, goal = np.array([0.2, 0.2]), np.array([9.8, 9.8])
+        radius = float(rng.choice([0.0, 0.1, 0.25]))
+        problem = PlanProblem(None, None, start, goal, radius, features=Features(corners, segs))
+        r = make_planner("image_based_paper", lift=False).plan(problem)
+        nodes = np.concatenate([start[None], goal[None], np.unique(corners, axis=0)])
+        best = full_graph_dijkstra(nodes, segs, radius)
+        if math.isinf(best):
+            assert not r.success
+        else:
+            assert r.success and r.cost_m == pytest.approx(best, rel=1e-12), trial
+
+
+def test_image_based_needs_candidates() -> None:
+    r = make_planner("image_based_paper").plan(PlanProblem(None, None, (0, 0), (1, 1), 0.1))
+    assert not r.success and "features is None" in r.reason
+    r = make_planner("image_based").plan(PlanProblem(None, None, (0, 0), (1, 1), 0.1,
+                                                     features=Features(np.zeros((0, 2)), np.zeros((0, 2, 2)))))
+    assert not r.success and "stereo_map is None" in r.reason
+    with pytest.raises(ValueError, match="max_grid_corners"):
+        make_planner("image_based", max_grid_corners=-1)
+    with pytest.raises(ValueError, match="paper_faithful"):
+        make_planner("image_based_paper", paper_faithful=False)
+
+
+def test_compiled_edge_test_equals_numpy_lambda_test() -> None:
+    from planning.visibility_search import edge_clear
+
+    rng = np.random.default_rng(21)
+    segs = rng.uniform(0, 10, (40, 2, 2))
+    segs[:5, 1] = segs[:5, 0] + np.array([1.0, 0.0])  # some axis-parallel ones
+    p = rng.uniform(0, 10, (400, 2))
+    q = rng.uniform(0, 10, (400, 2))
+    q[:20, 1] = p[:20, 1]  # horizontal edges, parallel to some segments
+    for clearance in (0.0, 0.05, 0.3):
+        ref = edges_clear_of_segments(p, q, segs, clearance)
+        got = np.array([edge_clear(a[0], a[1], b[0], b[1], segs, clearance) for a, b in zip(p, q, strict=True)])
+        assert np.array_equal(got, ref), clearance
+        assert 0 < ref.sum() < ref.size  # both outcomes occur
