@@ -1,0 +1,218 @@
+"""The closed-loop agent: perceive, plan, smooth at reset; localise and track at every step.
+
+``Agent.reset(obs, info)`` runs perception on the stereo survey pair (pixels + calibration only),
+builds a planning problem on the stereo (depth-aware) or single-image (depth-blind) map, plans,
+and smooths the waypoints with ruckig. ``Agent.act(obs)`` predicts the pose with the wheel
+odometry, corrects it with the ArUco fix of each new tracking image (EKF, gated), and returns the
+regulated pure-pursuit command. Failures of perception or planning are an ``AgentStatus`` with a
+reason; ``act`` then returns a stop command.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from control.limits import MotionLimits
+from control.localization import LocalizationConfig, PoseEKF
+from control.pure_pursuit import PurePursuitConfig, RegulatedPurePursuit
+from control.simplify import simplify_polyline
+from control.smoothing import Trajectory, smooth_path
+from planning.inflate import inflate_occupancy
+from planning.problem import Features, GridMap, PlanProblem, PlanResult
+from planning.registry import make_planner
+
+MAP_KINDS = ("depth-aware", "depth-blind")
+
+
+@dataclass(frozen=True)
+class AgentConfig:
+    """Which planner on which map, and the agent's own seed (for sampling planners)."""
+
+    planner: str = "image_based"
+    map_kind: str = "depth-aware"
+    seed: int = 0
+    planner_options: tuple[tuple[str, Any], ...] = ()
+    use_tracking_fixes: bool = True
+    pure_pursuit: PurePursuitConfig = field(default_factory=PurePursuitConfig)
+    localization: LocalizationConfig = field(default_factory=LocalizationConfig)
+
+    def __post_init__(self) -> None:
+        if self.map_kind not in MAP_KINDS:
+            raise ValueError(f"map_kind={self.map_kind!r} must be one of {MAP_KINDS}")
+        if not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
+            raise ValueError(f"seed={self.seed!r} must be an integer >= 0")
+
+
+@dataclass
+class AgentStatus:
+    """The outcome of ``Agent.reset``: ``ok`` or a ``reason`` the episode ends on."""
+
+    ok: bool
+    reason: str | None = None
+    perception_s: float = math.nan
+    planning_s: float = math.nan
+    smoothing_s: float = math.nan
+
+
+class Agent:
+    """Perception -> planner -> ruckig -> EKF + regulated pure pursuit (see the module docstring)."""
+
+    def __init__(self, config: AgentConfig, ugv: dict[str, Any]) -> None:
+        self.config = config
+        self.ugv = dict(ugv)
+        self.limits = MotionLimits(
+            max_speed_mps=float(ugv["max_speed_mps"]), max_accel_mps2=float(ugv["max_accel_mps2"]),
+            max_jerk_mps3=float(ugv["max_jerk_mps3"]), max_yaw_rate_radps=float(ugv["max_yaw_rate_radps"]),
+        )
+        self.scene: Any = None
+        self.plan: PlanResult | None = None
+        self.trajectory: Trajectory | None = None
+        self.start_pose: np.ndarray | None = None
+        self.goal_xy: np.ndarray | None = None
+        self.status: AgentStatus | None = None
+        self._ekf: PoseEKF | None = None
+        self._pp: RegulatedPurePursuit | None = None
+        self._calibration: dict | None = None
+        self._last_time_s = 0.0
+        self._last_fix_time_s = -1.0
+        self.fixes_accepted = 0
+        self.fixes_rejected = 0
+
+    # --- reset: perceive, plan, smooth --------------------------------------------------------------
+    def reset(self, obs: dict[str, np.ndarray], info: dict[str, Any]) -> AgentStatus:
+        from perception import MarkerNotFoundError, PerceptionError, perceive
+
+        self._calibration = info["calibration"]
+        cfg = self.config
+        status = AgentStatus(ok=False)
+        self.status = status
+        t0 = time.perf_counter()
+        try:
+            scene = perceive(obs["left"], obs["right"], self._calibration, self._perception_config())
+        except PerceptionError as err:
+            status.perception_s = time.perf_counter() - t0
+            status.reason = f"perception_failed: {err}"
+            return status
+        status.perception_s = time.perf_counter() - t0
+        self.scene = scene
+        if scene.start is None:
+            status.reason = f"perception_failed: {scene.start_error or MarkerNotFoundError.__name__}"
+            return status
+        if scene.goal is None:
+            status.reason = f"perception_failed: {scene.goal_error or 'goal not found'}"
+            return status
+        self.start_pose = np.array([scene.start.x_m, scene.start.y_m, scene.start.yaw_rad])
+        self.goal_xy = np.array([scene.goal.x_m, scene.goal.y_m])
+        problem = self._problem(scene)
+        t1 = time.perf_counter()
+        planner = make_planner(cfg.planner, **self._planner_options())
+        plan = planner.plan(problem)
+        status.planning_s = time.perf_counter() - t1
+        self.plan = plan
+        if not plan.success:
+            status.reason = f"planning_failed: {plan.reason}"
+            return status
+        grid = problem.selected_map
+        assert grid is not None
+        inflated = inflate_occupancy(grid.occupied, problem.footprint_radius_m, grid.cell_size_m,
+                                     outside_occupied=True)
+        t2 = time.perf_counter()
+        try:
+            # grid planners return staircases: drop the vertices a straight chord on free cells can skip
+            waypoints = simplify_polyline(plan.waypoints_m, tolerance_m=0.05, occupancy=inflated,
+                                          cell_size_m=grid.cell_size_m, origin_m=grid.origin_m)
+            self.trajectory = smooth_path(waypoints, self.limits, occupancy=inflated,
+                                          cell_size_m=grid.cell_size_m, origin_m=grid.origin_m)
+        except ValueError as err:
+            status.smoothing_s = time.perf_counter() - t2
+            status.reason = f"smoothing_failed: {err}"
+            return status
+        status.smoothing_s = time.perf_counter() - t2
+        self._pp = RegulatedPurePursuit(self.trajectory, self.limits, cfg.pure_pursuit)
+        self._ekf = PoseEKF(*self.start_pose, config=cfg.localization)
+        self._last_time_s = float(obs["time_s"][0])
+        self._last_fix_time_s = float(obs["tracking_time_s"][0])
+        status.ok = True
+        return status
+
+    def _perception_config(self) -> Any:
+        from perception.config import GoalParams, PerceptionConfig, UGVSpec
+
+        u = self.ugv
+        spec = UGVSpec(footprint_radius_m=float(u["footprint_radius_m"]), length_m=float(u["length_m"]),
+                       width_m=float(u["width_m"]), climbable_slope_deg=float(u["climbable_slope_deg"]),
+                       climbable_step_m=float(u["climbable_step_m"]), marker_id=int(u["marker_id"]),
+                       marker_side_m=float(u["marker_side_m"]), marker_height_m=float(u["marker_height_m"]))
+        return PerceptionConfig(arena_size_m=float(u["arena_size_m"]), ugv=spec,
+                                goal=GoalParams(radius_m=float(u["goal_radius_m"])))
+
+    def _planner_options(self) -> dict[str, Any]:
+        opts = dict(self.config.planner_options)
+        if self.config.planner == "prm" and "seed" not in opts:
+            opts["seed"] = int(self.config.seed)
+        return opts
+
+    def _problem(self, scene: Any) -> PlanProblem:
+        stereo = GridMap(np.asarray(scene.obstacles, dtype=bool), scene.grid.cell_size_m, scene.grid.origin_m)
+        image = GridMap(np.asarray(scene.image_occupancy, dtype=bool), scene.grid.cell_size_m, scene.grid.origin_m)
+        feats = Features(scene.features.candidates_m, scene.features.segments_m,
+                         scene.features.candidate_source)
+        return PlanProblem(stereo_map=stereo, image_map=image, start_xy_m=tuple(self.start_pose[:2]),
+                           goal_xy_m=tuple(self.goal_xy), footprint_radius_m=float(self.ugv["footprint_radius_m"]),
+                           start_yaw_rad=float(self.start_pose[2]), features=feats, map_kind=self.config.map_kind)
+
+    # --- act: localise and track ------------------------------------------------------------------
+    def act(self, obs: dict[str, np.ndarray]) -> np.ndarray:
+        if self._ekf is None or self._pp is None:
+            return np.zeros(2, np.float32)
+        t = float(obs["time_s"][0])
+        dt = t - self._last_time_s
+        if dt > 0:
+            v, w = (float(x) for x in obs["odometry"])
+            self._ekf.predict(v, w, dt)
+        self._last_time_s = t
+        t_fix = float(obs["tracking_time_s"][0])
+        if self.config.use_tracking_fixes and t_fix > self._last_fix_time_s:
+            self._last_fix_time_s = t_fix
+            fix = self._marker_fix(obs["tracking"], obs["tracking_origin_px"])
+            if fix is not None:
+                if self._ekf.update_fix(*fix):
+                    self.fixes_accepted += 1
+                else:
+                    self.fixes_rejected += 1
+        x, y, yaw = self._ekf.pose
+        cmd = self._pp.step(x, y, yaw, dt if dt > 0 else 0.05)
+        return np.array([cmd.v_mps, cmd.omega_radps], np.float32)
+
+    def _marker_fix(self, image: np.ndarray, origin_px: np.ndarray) -> tuple[float, float, float] | None:
+        from perception import detect_start
+
+        assert self._calibration is not None
+        cal = dict(self._calibration)
+        u0, v0 = (float(o) for o in origin_px)
+        k = np.array(cal["K"], dtype=float)
+        k[0, 2] -= u0
+        k[1, 2] -= v0
+        cal.update(K=k, cx=float(k[0, 2]), cy=float(k[1, 2]), image_size=(image.shape[1], image.shape[0]))
+        pose = detect_start(image, cal, self._perception_config())
+        if pose is None:
+            return None
+        return float(pose.x_m), float(pose.y_m), float(pose.yaw_rad)
+
+    def pose_estimate(self) -> tuple[float, float, float]:
+        if self._ekf is None:
+            return (math.nan, math.nan, math.nan)
+        return self._ekf.pose
+
+    def features_px(self) -> dict[str, np.ndarray]:
+        """Detected features in left-image pixels, for drawing."""
+        if self.scene is None:
+            return {}
+        f = self.scene.features
+        return {"image_corners_px": f.image_corners_px, "disparity_corners_px": f.disparity_corners_px,
+                "segment_endpoints_px": f.segment_endpoints_px}

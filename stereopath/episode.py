@@ -1,0 +1,239 @@
+"""One headless episode: env + agent, metrics against the truth, pictures of the run.
+
+This is evaluation code: it reads the env's ground truth (true poses, the truth's optimal length)
+to score the run and to draw the driven trace. The agent it drives never sees any of it.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import cv2
+import gymnasium as gym
+import numpy as np
+
+import envs  # noqa: F401  (registers StereoPath-v0)
+from control.agent import Agent, AgentConfig, AgentStatus
+from control.metrics import cross_track_error
+from envs.cameras import PinholeCamera
+
+MAP_CHOICES = ("stereo", "image")
+
+#: the columns of metrics.json / a sweep's episodes.csv, in order
+METRIC_FIELDS = (
+    "seed", "planner", "map", "difficulty", "success", "reason", "time_s", "path_length_m",
+    "optimal_length_m", "barn_score", "collisions_pit", "collisions_hill", "collisions_box",
+    "perception_s", "planning_s", "smoothing_s", "tracking_rmse_m", "tracking_max_m",
+    "localization_rmse_m", "heading_rmse_deg", "steps", "wall_s",
+)
+
+
+@dataclass
+class EpisodeRecord:
+    """What an episode leaves behind for pictures: the images, the plan and the traces."""
+
+    left: np.ndarray
+    calibration: dict
+    agent: Agent
+    true_xy: list[np.ndarray] = field(default_factory=list)
+    true_yaw: list[float] = field(default_factory=list)
+    est_xy: list[np.ndarray] = field(default_factory=list)
+    est_yaw: list[float] = field(default_factory=list)
+    t_s: list[float] = field(default_factory=list)
+    v_cmd: list[float] = field(default_factory=list)
+    w_cmd: list[float] = field(default_factory=list)
+    frames: list[np.ndarray] = field(default_factory=list)
+
+
+def run_episode(seed: int, planner: str = "image_based", map_kind: str = "stereo", difficulty: str = "default",
+                env_kwargs: dict[str, Any] | None = None, video: bool = False,
+                progress: Callable[[float, str], None] | None = None) -> tuple[dict[str, Any], EpisodeRecord]:
+    """Run one episode; returns the metrics dict and the record for pictures."""
+    if map_kind not in MAP_CHOICES:
+        raise ValueError(f"map_kind={map_kind!r} must be one of {MAP_CHOICES}")
+    wall0 = time.perf_counter()
+    kwargs = dict(env_kwargs or {})
+    render_mode = "rgb_array" if video else None
+    env = gym.make("StereoPath-v0", difficulty=difficulty, render_mode=render_mode, **kwargs)
+    try:
+        obs, info = env.reset(seed=seed)
+        ugv = info["ugv"]
+        agent = Agent(AgentConfig(planner=planner, map_kind="depth-aware" if map_kind == "stereo" else "depth-blind",
+                                  seed=seed), ugv)
+        status = agent.reset(obs, info)
+        rec = EpisodeRecord(left=obs["left"], calibration=info["calibration"], agent=agent)
+        score = info["score"]
+        reason = None if status.ok else status.reason
+        steps = 0
+        max_steps = env.spec.max_episode_steps if env.spec is not None else 1200
+        unwrapped = env.unwrapped
+        if status.ok:
+            while True:
+                action = agent.act(obs)
+                obs, _, terminated, truncated, info = env.step(action)
+                steps += 1
+                truth = unwrapped.ground_truth().ugv_pose
+                rec.true_xy.append(truth[:2].copy())
+                rec.true_yaw.append(float(truth[5]))
+                est = agent.pose_estimate()
+                rec.est_xy.append(np.array(est[:2]))
+                rec.est_yaw.append(float(est[2]))
+                rec.t_s.append(float(obs["time_s"][0]))
+                rec.v_cmd.append(float(action[0]))
+                rec.w_cmd.append(float(action[1]))
+                if video and steps % 4 == 0:
+                    rec.frames.append(env.render())
+                if progress is not None and steps % 20 == 0:
+                    progress(steps / max_steps, f"t={obs['time_s'][0]:.1f}s")
+                score = info["score"]
+                if terminated or truncated:
+                    reason = info["termination"] or ("time_limit" if truncated else None)
+                    break
+        metrics = _metrics(seed, planner, map_kind, difficulty, score, reason, agent, status, rec, steps)
+        metrics["wall_s"] = time.perf_counter() - wall0
+        return metrics, rec
+    finally:
+        env.close()
+
+
+def _rmse(a: np.ndarray) -> float:
+    return float(math.sqrt(np.mean(np.square(a)))) if len(a) else math.nan
+
+
+def _metrics(seed: int, planner: str, map_kind: str, difficulty: str, score: dict, reason: str | None,
+             agent: Agent, status: AgentStatus, rec: EpisodeRecord, steps: int) -> dict[str, Any]:
+    true_xy = np.array(rec.true_xy).reshape(-1, 2)
+    est_xy = np.array(rec.est_xy).reshape(-1, 2)
+    tracking = math.nan
+    tracking_max = math.nan
+    loc = math.nan
+    heading = math.nan
+    traj = agent.trajectory
+    if traj is not None and len(true_xy):
+        cte = cross_track_error(traj.pos_m, true_xy)
+        tracking, tracking_max = _rmse(cte), float(np.max(np.abs(cte)))
+        loc = _rmse(np.linalg.norm(est_xy - true_xy, axis=1))
+        dyaw = np.angle(np.exp(1j * (np.array(rec.est_yaw) - np.array(rec.true_yaw))))
+        heading = math.degrees(_rmse(dyaw))
+    col = score["collisions"]
+    return {
+        "seed": int(seed), "planner": planner, "map": map_kind, "difficulty": difficulty,
+        "success": bool(score["success"]), "reason": reason or ("goal_reached" if score["success"] else "unknown"),
+        "time_s": float(score["time_s"]), "path_length_m": float(score["path_length_m"]),
+        "optimal_length_m": float(score["optimal_length_m"]), "barn_score": float(score["barn_score"]),
+        "collisions": {"pit": int(col["pit"]), "hill": int(col["hill"]), "box": int(col["box"])},
+        "collisions_pit": int(col["pit"]), "collisions_hill": int(col["hill"]), "collisions_box": int(col["box"]),
+        "perception_s": status.perception_s, "planning_s": status.planning_s, "smoothing_s": status.smoothing_s,
+        "tracking_rmse_m": tracking, "tracking_max_m": tracking_max, "localization_rmse_m": loc,
+        "heading_rmse_deg": heading, "steps": int(steps),
+    }
+
+
+# --- pictures -------------------------------------------------------------------------------------
+def left_camera(calibration: dict) -> PinholeCamera:
+    k = calibration["K"]
+    w, h = calibration["image_size"]
+    return PinholeCamera(k[0, 0], k[1, 1], k[0, 2], k[1, 2], int(w), int(h), np.asarray(calibration["left_pose"]))
+
+
+def _px(cam: PinholeCamera, xy: np.ndarray, z_m: float = 0.0) -> np.ndarray:
+    xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+    return cam.project(np.c_[xy, np.full(len(xy), z_m)])
+
+
+def draw_overlay(rec: EpisodeRecord) -> np.ndarray:
+    """The left image with the paper's markings (Figs. 6-9) plus the plan, trajectory and trace."""
+    img = cv2.cvtColor(np.ascontiguousarray(rec.left), cv2.COLOR_RGB2BGR)
+    cam = left_camera(rec.calibration)
+    agent = rec.agent
+    feats = agent.features_px()
+    for (u, v) in feats.get("image_corners_px", np.zeros((0, 2))):
+        cv2.drawMarker(img, (int(round(u)), int(round(v))), (0, 200, 0), cv2.MARKER_CROSS, 8, 1)
+    for (u, v) in feats.get("disparity_corners_px", np.zeros((0, 2))):
+        cv2.drawMarker(img, (int(round(u)), int(round(v))), (0, 0, 255), cv2.MARKER_STAR, 8, 1)
+    for (u, v) in feats.get("segment_endpoints_px", np.zeros((0, 2))):
+        cv2.drawMarker(img, (int(round(u)), int(round(v))), (0, 0, 255), cv2.MARKER_TILTED_CROSS, 9, 2)
+
+    def poly(xy: np.ndarray | None, color: tuple[int, int, int], thick: int) -> None:
+        if xy is None or len(xy) < 2:
+            return
+        p = _px(cam, xy)
+        cv2.polylines(img, [np.round(p).astype(np.int32).reshape(-1, 1, 2)], False, color, thick, cv2.LINE_AA)
+
+    if agent.plan is not None and agent.plan.success:
+        poly(agent.plan.waypoints_m, (255, 120, 0), 2)
+        for q in _px(cam, agent.plan.waypoints_m):
+            cv2.circle(img, (int(round(q[0])), int(round(q[1]))), 3, (255, 120, 0), -1)
+    if agent.trajectory is not None:
+        poly(agent.trajectory.pos_m, (255, 255, 0), 1)
+    if rec.true_xy:
+        poly(np.array(rec.true_xy), (0, 0, 255), 2)
+    if agent.start_pose is not None:
+        s = _px(cam, agent.start_pose[:2])[0]
+        cv2.rectangle(img, (int(s[0]) - 4, int(s[1]) - 4), (int(s[0]) + 4, int(s[1]) + 4), (255, 0, 0), -1)
+    if agent.goal_xy is not None:
+        g = _px(cam, agent.goal_xy)[0]
+        cv2.circle(img, (int(round(g[0])), int(round(g[1]))), 5, (255, 0, 255), 2)
+    legend = [("plan", (255, 120, 0)), ("trajectory", (255, 255, 0)), ("driven", (0, 0, 255)),
+              ("image corners +", (0, 200, 0)), ("disparity corners *", (0, 0, 255))]
+    for i, (text, color) in enumerate(legend):
+        cv2.putText(img, text, (8, 18 + 16 * i), cv2.FONT_HERSHEY_SIMPLEX, 0.45, color, 1, cv2.LINE_AA)
+    return img
+
+
+def draw_trajectory_plot(rec: EpisodeRecord, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(2, 1, figsize=(7, 5), sharex=True)
+    t = np.array(rec.t_s)
+    traj = rec.agent.trajectory
+    if traj is not None:
+        axes[0].plot(traj.t_s, traj.speed_mps, label="planned speed (ruckig)", lw=1)
+    if len(t) > 1:
+        true_xy = np.array(rec.true_xy)
+        v_true = np.linalg.norm(np.diff(true_xy, axis=0), axis=1) / np.diff(t)
+        axes[0].plot(t[1:], v_true, label="true speed", lw=1)
+        axes[0].plot(t, rec.v_cmd, label="commanded v", lw=1, alpha=0.7)
+        axes[1].plot(t, np.degrees(np.unwrap(rec.true_yaw)), label="true heading")
+        axes[1].plot(t, np.degrees(np.unwrap(rec.est_yaw)), "--", label="EKF heading")
+    axes[0].set_ylabel("speed [m/s]")
+    axes[1].set_ylabel("heading [deg]")
+    axes[1].set_xlabel("time [s]")
+    for ax in axes:
+        ax.legend(fontsize=8)
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def write_outputs(metrics: dict[str, Any], rec: EpisodeRecord, out_dir: Path, video: bool = False) -> list[Path]:
+    out_dir.mkdir(parents=True, exist_ok=True)
+    written = []
+    mpath = out_dir / "metrics.json"
+    mpath.write_text(json.dumps(metrics, indent=2, allow_nan=True))
+    written.append(mpath)
+    opath = out_dir / "overlay.png"
+    cv2.imwrite(str(opath), draw_overlay(rec))
+    written.append(opath)
+    tpath = out_dir / "trajectory.png"
+    draw_trajectory_plot(rec, tpath)
+    written.append(tpath)
+    if video:
+        import imageio.v2 as imageio
+
+        vpath = out_dir / "episode.mp4"
+        with imageio.get_writer(str(vpath), fps=5) as writer:
+            for frame in rec.frames:
+                writer.append_data(frame)
+        written.append(vpath)
+    return written
