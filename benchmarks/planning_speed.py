@@ -6,9 +6,11 @@ Scenes: (1) "arena800": the default 10 m arena at 0.0125 m cells (800 x 800), se
 discs (hills/pits), blocks and a wall, two of them across the start-goal line, UGV radius 0.29 m;
 perception-like features = obstacle outline corners and edges plus free-space "texture" corners
 up to 500 candidates.  (2) "maze512": MovingAI maze512-32-9 (cell 1 m, radius 0), its longest
-listed scenario; image_based uses grid-derived corners only there.  Times are medians after one
-warm-up run (numba compile excluded).  The paper's figures (Iz & Unel, Tables I-IV, whole
-pipeline on a laptop, other scenes) are printed beside, for scale only.
+listed scenario; image_based uses grid-derived corners only there.  (3) "clutter800": A* alone on
+four heavily cluttered 800 x 800 maps (60-80 seeded boxes and discs, radius 0.29 m, start and
+goal in opposite corners; one has no path, so the search covers all it can reach).  Times are
+medians after one warm-up run (numba compile excluded).  The paper's figures (Iz & Unel, Tables
+I-IV, whole pipeline on a laptop, other scenes) are printed beside, for scale only.
 """
 
 from __future__ import annotations
@@ -82,6 +84,36 @@ def arena_scene(seed: int = 2024, n_candidates: int = 500) -> PlanProblem:
         assert not blocked[rc[0], rc[1]], "benchmark start/goal must be free"
     return PlanProblem(stereo_map=grid, image_map=grid, start_xy_m=tuple(start), goal_xy_m=tuple(goal),
                        footprint_radius_m=0.29, features=feats)
+
+
+def clutter_scene(seed: int, n_obstacles: int) -> PlanProblem:
+    """A heavily cluttered 800 x 800 map (A* only): seeded boxes and discs, far-apart corners."""
+    rng = np.random.default_rng(seed)
+    n, h = 800, 0.0125
+    occ = np.zeros((n, n), dtype=bool)
+    ii, jj = np.mgrid[0:n, 0:n]
+    for _ in range(n_obstacles):
+        if rng.random() < 0.5:
+            r, c = rng.integers(0, n, 2)
+            rh, cw = rng.integers(8, 80, 2)
+            occ[r : r + rh, c : c + cw] = True
+        else:
+            ci, cj = rng.uniform(0, n, 2)
+            occ |= (ii - ci) ** 2 + (jj - cj) ** 2 <= rng.uniform(5, 40) ** 2
+    grid = GridMap(occ, h, (-5.0 + h / 2, -5.0 + h / 2))
+    free = np.argwhere(~inflate_occupancy(occ, 0.29, h))
+    start, goal = free[np.argmin(free.sum(axis=1))], free[np.argmax(free.sum(axis=1))]
+    return PlanProblem(grid, grid, tuple(grid.cell_to_world(start)), tuple(grid.cell_to_world(goal)), 0.29)
+
+
+def bench_clutter(repeats: int) -> dict:
+    out = {}
+    for seed, n_obstacles in ((1, 60), (6, 60), (3, 80), (6, 80)):  # the last one has no path
+        problem = clutter_scene(seed, n_obstacles)
+        res, med = timed(make_planner("astar"), problem, repeats)
+        out[f"seed{seed}_{n_obstacles}"] = {"success": res.success, "median_s": med,
+                                             "expansions": res.stats.get("expansions", 0.0)}
+    return out
 
 
 def maze_scene() -> PlanProblem | None:
@@ -191,6 +223,11 @@ def main(argv: list[str] | None = None) -> int:
         print_table("maze512-32-9 (longest scenario, radius 0)", maze.selected_map.shape, figures["maze512"])
     else:
         print(f"\nmaze512 skipped: {MOVINGAI} not found")
+    figures["clutter800"] = bench_clutter(args.repeats)
+    print("\n== clutter800: A* on heavily cluttered 800 x 800 maps (radius 0.29 m) ==")
+    for key, r in figures["clutter800"].items():
+        print(f"{'astar ' + key:<24}{'y' if r['success'] else 'n':>4}{'':>6}{'':>11}{r['median_s'] * 1e3:>12.1f}   "
+              f"{int(r['expansions'])} expansions")
     print(f"\nOMPL installed: {ompl_available()}")
     if args.json is not None:
         args.json.write_text(json.dumps(figures, indent=2, default=float))

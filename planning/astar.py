@@ -57,106 +57,120 @@ def diagonal_allowed(blocked: np.ndarray, r: int, c: int, dr: int, dc: int, allo
 def astar_grid_kernel(blocked, sr, sc, gr, gc, allow_corner_cutting):
     """Returns (path (K, 2) int64 rows/cols from start to goal or empty, cost in cells, expansions).
 
-    The open list is a 4-ary heap (Johnson 1975) on three parallel arrays (key f, tie -g, cell),
-    written out inline because this loop is the hot spot; stale entries (closed cells) are skipped.
+    Layout, chosen for speed (the loop is the hot spot; the search itself is plain A*):
+    - the grid gets a border of blocked cells and is flattened, so a neighbour is ``u + offset``
+      with no bounds test, and one byte per cell holds both "blocked" (bit 0) and "closed" (bit 1);
+    - the open list is a 4-ary heap (Johnson 1975), written out inline, on one (capacity, 3)
+      array of rows (f, -g, cell): an entry and its siblings share cache lines.  Entries are
+      ordered by f, then by -g (larger g first); stale entries (closed cells) are skipped.
+    Neighbours are visited in the order of ``MOVES``.
     """
     rows, cols = blocked.shape
-    n = rows * cols
+    width = cols + 2
+    state = np.ones((rows + 2) * width, np.uint8)  # bit 0: blocked (the border too), bit 1: closed
+    for i in range(rows):
+        base = (i + 1) * width + 1
+        for j in range(cols):
+            state[base + j] = 1 if blocked[i, j] else 0
+    offset = np.empty(8, np.int64)  # flat offset of each move
+    side_a = np.empty(8, np.int64)  # flat offset of the side cell (r + dr, c) of a diagonal move
+    side_b = np.empty(8, np.int64)  # flat offset of the side cell (r, c + dc)
+    for m in range(8):
+        offset[m] = MOVES[m, 0] * width + MOVES[m, 1]
+        side_a[m] = MOVES[m, 0] * width
+        side_b[m] = MOVES[m, 1]
+    n = state.shape[0]
     g = np.full(n, np.inf)
     parent = np.full(n, -1, np.int64)
-    closed = np.zeros(n, np.bool_)
-    hk = np.empty(4096)
-    ht = np.empty(4096)
-    hv = np.empty(4096, np.int64)
-    start = sr * cols + sc
-    goal = gr * cols + gc
+    heap = np.empty((4096, 3))
+    start = (sr + 1) * width + (sc + 1)
+    goal = (gr + 1) * width + (gc + 1)
     g[start] = 0.0
-    hk[0] = octile(sr, sc, gr, gc)
-    ht[0] = 0.0
-    hv[0] = start
+    heap[0, 0] = octile(sr, sc, gr, gc)
+    heap[0, 1] = 0.0
+    heap[0, 2] = start
     size = 1
     expansions = 0
     found = False
     while size > 0:
         # pop the smallest (f, -g)
-        u = hv[0]
+        u = int(heap[0, 2])
         size -= 1
         if size > 0:
-            k = hk[size]
-            t = ht[size]
-            x = hv[size]
+            k = heap[size, 0]
+            t = heap[size, 1]
+            x = heap[size, 2]
             i = 0
             while True:
                 c = 4 * i + 1
                 if c >= size:
                     break
+                kc = heap[c, 0]
+                tc = heap[c, 1]
                 for q in range(c + 1, min(c + 4, size)):
-                    if hk[q] < hk[c] or (hk[q] == hk[c] and ht[q] < ht[c]):
+                    kq = heap[q, 0]
+                    tq = heap[q, 1]
+                    if kq < kc or (kq == kc and tq < tc):
                         c = q
-                if hk[c] < k or (hk[c] == k and ht[c] < t):
-                    hk[i] = hk[c]
-                    ht[i] = ht[c]
-                    hv[i] = hv[c]
+                        kc = kq
+                        tc = tq
+                if kc < k or (kc == k and tc < t):
+                    heap[i, 0] = kc
+                    heap[i, 1] = tc
+                    heap[i, 2] = heap[c, 2]
                     i = c
                 else:
                     break
-            hk[i] = k
-            ht[i] = t
-            hv[i] = x
-        if closed[u]:
+            heap[i, 0] = k
+            heap[i, 1] = t
+            heap[i, 2] = x
+        if state[u] & 2:
             continue
-        closed[u] = True
+        state[u] |= 2
         expansions += 1
         if u == goal:
             found = True
             break
-        ur = u // cols
-        uc = u - ur * cols
+        ur = u // width - 1
+        uc = u - (ur + 1) * width - 1
         gu = g[u]
         for m in range(8):
-            dr = MOVES[m, 0]
-            dc = MOVES[m, 1]
-            vr = ur + dr
-            vc = uc + dc
-            if vr < 0 or vr >= rows or vc < 0 or vc >= cols:
-                continue
-            if blocked[vr, vc]:
+            v = u + offset[m]
+            if state[v] != 0:  # blocked, off the grid or closed
                 continue
             step = 1.0
             if m >= 4:
-                if not diagonal_allowed(blocked, ur, uc, dr, dc, allow_corner_cutting):
+                blocked_a = (state[u + side_a[m]] & 1) != 0
+                blocked_b = (state[u + side_b[m]] & 1) != 0
+                if allow_corner_cutting:
+                    if blocked_a and blocked_b:
+                        continue
+                elif blocked_a or blocked_b:
                     continue
                 step = SQRT2
-            v = vr * cols + vc
-            if closed[v]:
-                continue
             ng = gu + step
             if ng < g[v]:
                 g[v] = ng
                 parent[v] = u
-                key = ng + octile(vr, vc, gr, gc)
+                key = ng + octile(ur + MOVES[m, 0], uc + MOVES[m, 1], gr, gc)
                 tie = -ng
-                if size == hk.shape[0]:
-                    nk = np.empty(2 * size)
-                    nt = np.empty(2 * size)
-                    nv = np.empty(2 * size, np.int64)
-                    nk[:size] = hk
-                    nt[:size] = ht
-                    nv[:size] = hv
-                    hk, ht, hv = nk, nt, nv
+                if size == heap.shape[0]:
+                    grown = np.empty((2 * size, 3))
+                    grown[:size] = heap
+                    heap = grown
                 i = size
                 size += 1
                 while i > 0:
                     p = (i - 1) >> 2
-                    if hk[p] < key or (hk[p] == key and ht[p] <= tie):
+                    if heap[p, 0] < key or (heap[p, 0] == key and heap[p, 1] <= tie):
                         break
-                    hk[i] = hk[p]
-                    ht[i] = ht[p]
-                    hv[i] = hv[p]
+                    heap[i, 0] = heap[p, 0]
+                    heap[i, 1] = heap[p, 1]
+                    heap[i, 2] = heap[p, 2]
                     i = p
-                hk[i] = key
-                ht[i] = tie
-                hv[i] = v
+                heap[i, 0] = key
+                heap[i, 1] = tie
+                heap[i, 2] = v
     if not found:
         return np.zeros((0, 2), np.int64), np.inf, expansions
     count = 1
@@ -167,8 +181,8 @@ def astar_grid_kernel(blocked, sr, sc, gr, gc, allow_corner_cutting):
     path = np.empty((count, 2), np.int64)
     v = goal
     for k in range(count - 1, -1, -1):
-        path[k, 0] = v // cols
-        path[k, 1] = v - (v // cols) * cols
+        path[k, 0] = v // width - 1
+        path[k, 1] = v - (v // width) * width - 1
         v = parent[v]
     return path, g[goal], expansions
 

@@ -12,15 +12,63 @@ from the centroid of the blocked cells in the window, to the first free cell at 
 cells.  The centres of these cells are the candidates, so a path through them bends around the
 inflated obstacles the way a visibility graph bends around polygon corners.  Used so that
 ``image_based`` still finds paths when perception's corners are sparse; every edge through
-them is still checked against the inflated grid.
+them is still checked against the inflated grid.  OpenCV traces and simplifies the outlines; the
+per-vertex test and push run compiled (numba).
 """
 
 from __future__ import annotations
 
+import math
+
 import cv2
 import numpy as np
+from numba import njit
 
 from planning.problem import GridMap
+
+
+@njit(cache=True)
+def _pushed_out_corner_cells(blocked, vertices, w, push_cells):
+    """Free cells just outside the convex polygon vertices (col, row) -- see the module docstring.
+
+    Returns (cells (K, 2) int64 (row, col) in vertex order, count).
+    """
+    rows, cols = blocked.shape
+    full = (2 * w + 1) ** 2
+    cells = np.empty((vertices.shape[0], 2), np.int64)
+    count = 0
+    for k in range(vertices.shape[0]):
+        col = vertices[k, 0]
+        row = vertices[k, 1]
+        r0, r1 = max(0, row - w), min(rows, row + w + 1)
+        c0, c1 = max(0, col - w), min(cols, col + w + 1)
+        n_in = 0
+        sum_r = 0
+        sum_c = 0
+        for i in range(r0, r1):
+            for j in range(c0, c1):
+                if blocked[i, j]:
+                    n_in += 1
+                    sum_r += i - r0
+                    sum_c += j - c0
+        n_blocked = n_in + (full - (r1 - r0) * (c1 - c0))  # cells beyond the grid count as blocked
+        if n_blocked * 2 >= full or n_in == 0:
+            continue  # concave or straight: not a corner to bend around
+        # away from the centroid of the blocked cells of the window
+        d_r = row - (sum_r / n_in + r0)
+        d_c = col - (sum_c / n_in + c0)
+        norm = math.hypot(d_r, d_c)
+        if norm < 1e-9:
+            continue
+        for push in push_cells:
+            rr = int(math.floor(row + d_r / norm * push + 0.5))
+            cc = int(math.floor(col + d_c / norm * push + 0.5))
+            if 0 <= rr < rows and 0 <= cc < cols and not blocked[rr, cc]:
+                cells[count, 0] = rr
+                cells[count, 1] = cc
+                count += 1
+                break
+    return cells, count
 
 
 def contour_corner_candidates(
@@ -34,38 +82,17 @@ def contour_corner_candidates(
     """(K, 2) world positions of free cells just outside the convex corners of ``blocked``."""
     if max_corners <= 0:
         return np.zeros((0, 2))
-    rows, cols = blocked.shape
     mask = np.ascontiguousarray(blocked.astype(np.uint8))
     contours, _ = cv2.findContours(mask, cv2.RETR_LIST, cv2.CHAIN_APPROX_SIMPLE)
-    cells: list[tuple[int, int]] = []
-    w = window_cells
-    for contour in contours:
-        poly = cv2.approxPolyDP(contour, epsilon_cells, True).reshape(-1, 2)  # (x=col, y=row)
-        for col, row in poly:
-            r0, r1 = max(0, row - w), min(rows, row + w + 1)
-            c0, c1 = max(0, col - w), min(cols, col + w + 1)
-            win = blocked[r0:r1, c0:c1]
-            full = (2 * w + 1) ** 2
-            n_blocked = int(win.sum()) + (full - win.size)  # cells beyond the grid count as blocked
-            if n_blocked * 2 >= full:
-                continue  # concave or straight: not a corner to bend around
-            br, bc = np.nonzero(win)
-            if br.size == 0:
-                continue
-            d_r = row - (br.mean() + r0)
-            d_c = col - (bc.mean() + c0)
-            norm = float(np.hypot(d_r, d_c))
-            if norm < 1e-9:
-                continue
-            for push in push_cells:
-                rr = int(np.floor(row + d_r / norm * push + 0.5))
-                cc = int(np.floor(col + d_c / norm * push + 0.5))
-                if 0 <= rr < rows and 0 <= cc < cols and not blocked[rr, cc]:
-                    cells.append((rr, cc))
-                    break
-    if not cells:
+    polys = [cv2.approxPolyDP(contour, epsilon_cells, True).reshape(-1, 2) for contour in contours]  # (x=col, y=row)
+    if not polys:
         return np.zeros((0, 2))
-    uniq = np.unique(np.asarray(cells, dtype=np.int64), axis=0)
+    vertices = np.ascontiguousarray(np.concatenate(polys, axis=0), dtype=np.int64)
+    cells, count = _pushed_out_corner_cells(np.ascontiguousarray(blocked), vertices, int(window_cells),
+                                            np.asarray(push_cells, dtype=np.float64))
+    if count == 0:
+        return np.zeros((0, 2))
+    uniq = np.unique(cells[:count], axis=0)
     if uniq.shape[0] > max_corners:
         pick = np.linspace(0, uniq.shape[0] - 1, max_corners).round().astype(np.int64)
         uniq = uniq[np.unique(pick)]

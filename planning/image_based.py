@@ -17,8 +17,9 @@ The search and the per-pair lambda test run compiled (``planning.visibility_sear
 numpy-vectorised lambda test of ``planning.visibility`` (all pairs x all segments) is the
 reference the tests check the compiled search against.
 
-Corners are lifted off the obstacles first (``planning.visibility.lift_corners``): perception's
-corners lie on obstacle outlines, and a way-point must keep the footprint radius from the edges.
+Corners are lifted off the obstacles first (``planning.visibility.lift_corners``, run compiled
+by ``planning.corner_lift``): perception's corners lie on obstacle outlines, and a way-point must
+keep the footprint radius from the edges.
 
 Configurations.
 - ``paper_faithful=True`` (registry name "image_based_paper"): exactly the above, on the
@@ -39,11 +40,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from planning.corner_lift import lift_corners_compiled
 from planning.grid_corners import contour_corner_candidates
 from planning.grid_query import endpoint_failure
 from planning.inflate import inflate_occupancy
 from planning.problem import PlanProblem, PlanResult, failure, success
-from planning.visibility import lift_corners
 from planning.visibility_search import visibility_astar
 
 
@@ -113,7 +114,7 @@ class ImageBasedPlanner:
         if feats is not None and feats.corners_m.shape[0]:
             corners = feats.corners_m
             if self.lift:
-                corners, ok = lift_corners(corners, segments, radius + float(self.lift_margin_m))
+                corners, ok = lift_corners_compiled(corners, segments, radius + float(self.lift_margin_m))
                 corners = corners[ok]
             parts.append(corners)
             stats["feature_corners"] = float(feats.corners_m.shape[0])

@@ -118,6 +118,15 @@ def edges_clear_of_segments(
     return ~np.any(blocked, axis=1)
 
 
+def extend_segments(segments_m: np.ndarray, length_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """Segments (M, 2, 2) extended by ``length_m`` at both ends: (start points (M, 2), end points (M, 2))."""
+    seg = np.asarray(segments_m, dtype=np.float64).reshape(-1, 2, 2)
+    direction_ab = seg[:, 1, :] - seg[:, 0, :]
+    length = np.hypot(direction_ab[:, 0], direction_ab[:, 1])
+    unit_ab = np.where(length[:, None] > 0.0, direction_ab / np.maximum(length, 1e-300)[:, None], 0.0)
+    return seg[:, 0, :] - length_m * unit_ab, seg[:, 1, :] + length_m * unit_ab
+
+
 def lift_corners(
     corners_m: np.ndarray, segments_m: np.ndarray, clearance_m: float, iterations: int = 12
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -131,16 +140,16 @@ def lift_corners(
     (from the nearest point on it; a corner lying on a segment is pushed away from the segment's
     far end, so a box corner moves out along the bisector), by the largest missing distance.
     Returns (lifted corners (N, 2), ok (N,) bool: clearance from the extended segments reached).
+
+    This is the numpy reference; the planner runs the compiled ``planning.corner_lift`` (same
+    arithmetic per corner, the tests check the two agree bit for bit).
     """
     pts = np.array(corners_m, dtype=np.float64).reshape(-1, 2)
     seg = np.asarray(segments_m, dtype=np.float64).reshape(-1, 2, 2)
     if seg.shape[0] == 0 or pts.shape[0] == 0 or clearance_m <= 0.0:
         return pts, np.ones(pts.shape[0], dtype=bool)
-    direction_ab = seg[:, 1, :] - seg[:, 0, :]
-    length = np.hypot(direction_ab[:, 0], direction_ab[:, 1])
-    unit_ab = np.where(length[:, None] > 0.0, direction_ab / np.maximum(length, 1e-300)[:, None], 0.0)
-    a = (seg[:, 0, :] - clearance_m * unit_ab)[None, :, :]
-    b = (seg[:, 1, :] + clearance_m * unit_ab)[None, :, :]
+    a, b = extend_segments(seg, clearance_m)
+    a, b = a[None, :, :], b[None, :, :]
     ab = b - a
     len2 = np.maximum(np.sum(ab * ab, axis=-1), 1e-300)
     active = np.arange(pts.shape[0])

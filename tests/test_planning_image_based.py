@@ -193,3 +193,81 @@ def test_compiled_edge_test_equals_numpy_lambda_test() -> None:
         got = np.array([edge_clear(a[0], a[1], b[0], b[1], segs, clearance) for a, b in zip(p, q, strict=True)])
         assert np.array_equal(got, ref), clearance
         assert 0 < ref.sum() < ref.size  # both outcomes occur
+
+
+def test_compiled_lift_equals_numpy_lift_bit_for_bit() -> None:
+    from planning.corner_lift import lift_corners_compiled
+
+    rng = np.random.default_rng(31)
+    box = np.array([[1.0, 1.0], [2.0, 1.0], [2.0, 2.0], [1.0, 2.0]])
+    moved = failed = 0
+    for trial in range(120):
+        segs = rng.uniform(0, 10, (int(rng.integers(0, 60)), 2, 2))
+        if segs.shape[0] > 6:
+            segs[:2, 1] = segs[:2, 0]  # zero-length segments
+            segs[-4:] = np.stack([box, np.roll(box, -1, axis=0)], axis=1)
+        corners = rng.uniform(0, 10, (int(rng.integers(0, 150)), 2))
+        if segs.shape[0] > 6 and corners.shape[0] > 12:
+            corners[:4] = box  # on segment ends: the box corners
+            corners[4:8] = segs[rng.integers(0, segs.shape[0], 4)].mean(axis=1)  # on segments
+        clearance = float(rng.choice([0.0, 0.05, 0.31, 1.0]))
+        ref_pts, ref_ok = lift_corners(corners, segs, clearance)
+        got_pts, got_ok = lift_corners_compiled(corners, segs, clearance)
+        assert got_pts.tobytes() == ref_pts.tobytes(), trial
+        assert np.array_equal(got_ok, ref_ok), trial
+        moved += int(np.sum(np.any(ref_pts != corners, axis=1)))
+        failed += int(np.sum(~ref_ok))
+    assert moved > 100 and failed > 0  # the cases exercise the moves and the clearance check
+
+
+def test_compiled_pipeline_plans_exactly_like_the_reference_pipeline(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The compiled inflation and lift change no plan: same waypoints, reasons and stats, bit for bit."""
+    import planning.image_based as ib
+    from planning.inflate import inflate_occupancy_rectangles
+
+    rng = np.random.default_rng(5)
+    problems = []
+    for trial in range(30):
+        occ = np.zeros((50, 60), dtype=bool)
+        for _ in range(int(rng.integers(1, 5))):
+            r, c = rng.integers(0, 45), rng.integers(0, 55)
+            occ[r : r + rng.integers(2, 15), c : c + rng.integers(2, 15)] = True
+        grid = GridMap(occ, 0.1, (0.0, 0.0))
+        rows = np.flatnonzero(occ.any(axis=1))
+        cols = np.flatnonzero(occ.any(axis=0))
+        box = grid.cell_to_world(np.array([[rows[0] - 0.5, cols[0] - 0.5], [rows[0] - 0.5, cols[-1] + 0.5],
+                                           [rows[-1] + 0.5, cols[-1] + 0.5], [rows[-1] + 0.5, cols[0] - 0.5]]))
+        feats = Features(np.concatenate([box, rng.uniform(0, 5, (20, 2))]),
+                         np.stack([box, np.roll(box, -1, axis=0)], axis=1))
+        free = np.argwhere(~inflate_occupancy(occ, 0.2, 0.1))
+        s, g = free[rng.integers(0, free.shape[0], 2)]
+        problems.append(PlanProblem(grid, grid, tuple(grid.cell_to_world(s)), tuple(grid.cell_to_world(g)),
+                                    float(rng.choice([0.0, 0.1, 0.2])), features=feats,
+                                    outside_is_obstacle=bool(trial % 2)))
+
+    def plans() -> list[tuple]:
+        out = []
+        for problem in problems:
+            for name in ("image_based", "image_based_paper"):
+                r = make_planner(name).plan(problem)
+                out.append((r.success, r.reason, r.waypoints_m.tobytes(), r.stats))
+        return out
+
+    fast = plans()
+    monkeypatch.setattr(ib, "inflate_occupancy", inflate_occupancy_rectangles)
+    monkeypatch.setattr(ib, "lift_corners_compiled", lift_corners)
+    assert plans() == fast
+    assert sum(p[0] for p in fast) > 10
+
+
+def test_grid_corner_candidates_sit_diagonally_outside_the_corners_of_a_box() -> None:
+    from planning.grid_corners import contour_corner_candidates
+
+    occ = np.zeros((40, 50), dtype=bool)
+    occ[10:25, 20:32] = True
+    grid = GridMap(occ, 0.1, (0.0, 0.0))
+    cells = grid.world_to_cell(contour_corner_candidates(occ, grid))
+    assert cells.tolist() == [[9, 19], [9, 32], [25, 19], [25, 32]]  # one per corner, outwards, free
+    assert contour_corner_candidates(occ, grid, max_corners=2).shape == (2, 2)
+    assert contour_corner_candidates(occ, grid, max_corners=0).shape == (0, 2)
+    assert contour_corner_candidates(np.zeros((40, 50), dtype=bool), grid).shape == (0, 2)

@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 
 import planning.ompl_adapter as ompl_adapter
 from planning import Features, GridMap, Planner, PlanProblem, PlanResult, available_planners, make_planner
-from planning.inflate import disk_element, inflate_occupancy
+from planning.inflate import disk_element, inflate_occupancy, inflate_occupancy_rectangles
 from planning.path_check import dense_samples
 from planning.raster import segment_free
 
@@ -129,6 +129,34 @@ def test_inflation_matches_brute_force_disk() -> None:
     assert not inflate_occupancy(np.zeros((5, 5), dtype=bool), 0.15, 0.1, outside_occupied=True)[2, 2]
     with pytest.raises(ValueError, match="radius_m"):
         inflate_occupancy(np.zeros((5, 5), dtype=bool), -1.0, 0.1)
+
+
+def test_inflation_with_outside_occupied_matches_brute_force_on_a_padded_grid() -> None:
+    rng = np.random.default_rng(8)
+    for radius_cells in (0.4, 1.0, 2.2, 3.7):
+        occ = rng.random((23, 31)) < 0.02
+        pad = int(math.ceil(radius_cells)) + 1
+        big = np.pad(occ, pad, constant_values=True)  # the area beyond the grid is occupied
+        ii, jj = np.mgrid[0 : big.shape[0], 0 : big.shape[1]]
+        ref = big.copy()
+        for a, b in np.argwhere(big):
+            gap = np.hypot(np.maximum(np.abs(ii - a) - 0.5, 0), np.maximum(np.abs(jj - b) - 0.5, 0))
+            ref |= gap < radius_cells
+        got = inflate_occupancy(occ, radius_cells * 0.1, 0.1, outside_occupied=True)
+        assert np.array_equal(got, ref[pad:-pad, pad:-pad]), radius_cells
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.integers(0, 2**31 - 1), st.integers(1, 40), st.integers(1, 40),
+       st.sampled_from([0.0, 0.002, 0.05, 0.3]),
+       st.sampled_from([0.0, 0.3, 0.5, 0.7071, 1.0, 1.5, 2.2, 3.7, 7.3, 12.0, 60.0]), st.booleans())
+def test_compiled_inflation_equals_rectangle_union(seed: int, rows: int, cols: int, density: float,
+                                                   radius_cells: float, outside: bool) -> None:
+    occ = np.random.default_rng(seed).random((rows, cols)) < density
+    got = inflate_occupancy(occ, radius_cells * 0.1, 0.1, outside)
+    ref = inflate_occupancy_rectangles(occ, radius_cells * 0.1, 0.1, outside)
+    assert got.dtype == np.bool_ and got.flags.c_contiguous and got.shape == occ.shape
+    assert np.array_equal(got, ref)
 
 
 @settings(max_examples=150, deadline=None)
