@@ -38,6 +38,9 @@ class AgentConfig:
     seed: int = 0
     planner_options: tuple[tuple[str, Any], ...] = ()
     use_tracking_fixes: bool = True
+    # progress checker (as Nav2's): give up when the remaining path shrank less than this in that time
+    progress_min_m: float = 0.10
+    progress_timeout_s: float = 8.0
     pure_pursuit: PurePursuitConfig = field(default_factory=PurePursuitConfig)
     localization: LocalizationConfig = field(default_factory=LocalizationConfig)
 
@@ -46,6 +49,10 @@ class AgentConfig:
             raise ValueError(f"map_kind={self.map_kind!r} must be one of {MAP_KINDS}")
         if not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
             raise ValueError(f"seed={self.seed!r} must be an integer >= 0")
+        if not (0.0 < self.progress_min_m <= 10.0):
+            raise ValueError(f"progress_min_m={self.progress_min_m!r} must be in (0, 10] m")
+        if not (0.5 <= self.progress_timeout_s <= 600.0):
+            raise ValueError(f"progress_timeout_s={self.progress_timeout_s!r} must be in [0.5, 600] s")
 
 
 @dataclass
@@ -82,6 +89,8 @@ class Agent:
         self._last_fix_time_s = -1.0
         self.fixes_accepted = 0
         self.fixes_rejected = 0
+        self.gave_up: str | None = None  # why the agent stopped trying (e.g. no progress), or None
+        self._progress_ref: tuple[float, float] | None = None  # (time [s], remaining path [m])
 
     # --- reset: perceive, plan, smooth --------------------------------------------------------------
     def reset(self, obs: dict[str, np.ndarray], info: dict[str, Any]) -> AgentStatus:
@@ -167,8 +176,11 @@ class Agent:
                            start_yaw_rad=float(self.start_pose[2]), features=feats, map_kind=self.config.map_kind)
 
     # --- act: localise and track ------------------------------------------------------------------
-    def act(self, obs: dict[str, np.ndarray]) -> np.ndarray:
-        if self._ekf is None or self._pp is None:
+    def act(self, obs: dict[str, np.ndarray], pose_override: tuple[float, float, float] | None = None) -> np.ndarray:
+        """The action for this step. ``pose_override`` (evaluation harnesses only) makes the
+        controller track from that pose instead of the EKF's estimate — e.g. the true pose, to measure
+        the controller alone; the EKF still runs so its error can be measured."""
+        if self._ekf is None or self._pp is None or self.gave_up is not None:
             return np.zeros(2, np.float32)
         t = float(obs["time_s"][0])
         dt = t - self._last_time_s
@@ -185,8 +197,15 @@ class Agent:
                     self.fixes_accepted += 1
                 else:
                     self.fixes_rejected += 1
-        x, y, yaw = self._ekf.pose
+        x, y, yaw = self._ekf.pose if pose_override is None else pose_override
         cmd = self._pp.step(x, y, yaw, dt if dt > 0 else 0.05)
+        cfg = self.config
+        if self._progress_ref is None or self._progress_ref[1] - cmd.remaining_m >= cfg.progress_min_m:
+            self._progress_ref = (t, cmd.remaining_m)
+        elif t - self._progress_ref[0] > cfg.progress_timeout_s and not cmd.done:
+            self.gave_up = (f"stuck: the remaining path shrank less than {cfg.progress_min_m} m "
+                            f"in {cfg.progress_timeout_s} s")
+            return np.zeros(2, np.float32)
         return np.array([cmd.v_mps, cmd.omega_radps], np.float32)
 
     def _marker_fix(self, image: np.ndarray, origin_px: np.ndarray) -> tuple[float, float, float] | None:

@@ -67,13 +67,19 @@ class PinholeCamera:
         return view.T.reshape(-1).tolist()
 
     def projection_matrix_gl(self) -> list[float]:
-        """Projection matching K exactly: u + 0.5 = (x_ndc + 1) W / 2, v + 0.5 = (1 - y_ndc) H / 2."""
+        """Projection matching K exactly for PyBullet's TinyRenderer.
+
+        TinyRenderer samples pixel (i, j) of its bottom-up framebuffer at the continuous point (i, j),
+        not at the pixel centre, and returns the rows top-down. So an image pixel (u, v) sees
+        x_ndc = 2 u / W - 1 and y_ndc = 1 - 2 (v + 1) / H (measured: the other convention put every
+        rendered point half a pixel right and up of where K projects it).
+        """
         w, h, n, f = self.width_px, self.height_px, self.near_m, self.far_m
         p = np.zeros((4, 4))
         p[0, 0] = 2.0 * self.fx_px / w
-        p[0, 2] = 1.0 - 2.0 * (self.cx_px + 0.5) / w
+        p[0, 2] = 1.0 - 2.0 * self.cx_px / w
         p[1, 1] = 2.0 * self.fy_px / h
-        p[1, 2] = 2.0 * (self.cy_px + 0.5) / h - 1.0
+        p[1, 2] = 2.0 * (self.cy_px + 1.0) / h - 1.0
         p[2, 2] = -(f + n) / (f - n)
         p[2, 3] = -2.0 * f * n / (f - n)
         p[3, 2] = -1.0

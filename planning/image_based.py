@@ -28,8 +28,11 @@ Configurations.
 - default ("image_based"): additionally (1) every graph edge must be free on the inflated
   selected map (``planning.raster.segment_free``), so a returned path never crosses the inflated
   map; (2) corner candidates read off the inflated map (``planning.grid_corners``) are added to
-  perception's corners, so paths are still found when features are sparse or absent; and
-  candidates inside inflated obstacles are dropped.
+  perception's corners, so paths are still found when features are sparse or absent;
+  candidates inside inflated obstacles are dropped; and (3) an edge segment counts as an obstacle
+  edge only where the selected map corroborates it: at least half of its points must lie within
+  ``corroboration_m`` of an occupied cell (Hough segments on ground texture, with no obstacle
+  under them, would otherwise wall off free ground).
 """
 
 from __future__ import annotations
@@ -38,14 +41,33 @@ import math
 import time
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
 from planning.corner_lift import lift_corners_compiled
 from planning.grid_corners import contour_corner_candidates
 from planning.grid_query import endpoint_failure
 from planning.inflate import inflate_occupancy
-from planning.problem import PlanProblem, PlanResult, failure, success
+from planning.problem import GridMap, PlanProblem, PlanResult, failure, success
 from planning.visibility_search import visibility_astar
+
+
+def corroborated_segments(segments_m: np.ndarray, grid: GridMap, tolerance_m: float,
+                          outside_is_obstacle: bool, samples: int = 9) -> np.ndarray:
+    """(M,) bool: segments with at least half of ``samples`` evenly spaced points within
+    ``tolerance_m`` of an occupied cell of ``grid`` (points beyond the grid count as near one when
+    the outside is an obstacle)."""
+    occ = grid.occupied
+    dist_cells = cv2.distanceTransform((~occ).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    t = np.linspace(0.0, 1.0, samples)
+    seg = np.asarray(segments_m, dtype=np.float64).reshape(-1, 2, 2)
+    pts = seg[:, None, 0, :] + t[None, :, None] * (seg[:, None, 1, :] - seg[:, None, 0, :])  # (M, S, 2)
+    rc = grid.world_to_cell(pts.reshape(-1, 2))
+    rows, cols = occ.shape
+    inside = (rc[:, 0] >= 0) & (rc[:, 0] < rows) & (rc[:, 1] >= 0) & (rc[:, 1] < cols)
+    near = np.full(rc.shape[0], outside_is_obstacle)
+    near[inside] = dist_cells[rc[inside, 0], rc[inside, 1]] * grid.cell_size_m <= tolerance_m
+    return near.reshape(seg.shape[0], samples).mean(axis=1) >= 0.5
 
 
 @dataclass(frozen=True)
@@ -58,16 +80,20 @@ class ImageBasedPlanner:
     lift: bool = True
     lift_margin_m: float = 0.02  # lifted corners keep footprint_radius_m + this from edge segments
     max_grid_corners: int = 400
+    corroborate_segments: bool | None = None  # None -> (not paper_faithful)
+    corroboration_m: float = 0.15  # a corroborated segment point lies this close to an occupied cell
     name: str = "image_based"
 
     def __post_init__(self) -> None:
         for fname in ("paper_faithful", "lift"):
             if not isinstance(getattr(self, fname), bool):
                 raise ValueError(f"{fname} must be a bool, got {getattr(self, fname)!r}")
-        for fname in ("grid_clearance_check", "grid_corners"):
+        for fname in ("grid_clearance_check", "grid_corners", "corroborate_segments"):
             value = getattr(self, fname)
             if value is not None and not isinstance(value, bool):
                 raise ValueError(f"{fname} must be a bool or None, got {value!r}")
+        if not (isinstance(self.corroboration_m, (int, float)) and 0.0 <= float(self.corroboration_m) <= 2.0):
+            raise ValueError(f"corroboration_m must be in [0, 2] m, got {self.corroboration_m!r}")
         if not (isinstance(self.lift_margin_m, (int, float)) and 0.0 <= float(self.lift_margin_m) <= 1.0):
             raise ValueError(f"lift_margin_m must be in [0, 1] m, got {self.lift_margin_m!r}")
         if isinstance(self.max_grid_corners, bool) or not isinstance(self.max_grid_corners, int) or not (
@@ -82,6 +108,10 @@ class ImageBasedPlanner:
     @property
     def uses_grid_corners(self) -> bool:
         return (not self.paper_faithful) if self.grid_corners is None else self.grid_corners
+
+    @property
+    def uses_corroboration(self) -> bool:
+        return (not self.paper_faithful) if self.corroborate_segments is None else self.corroborate_segments
 
     def plan(self, problem: PlanProblem) -> PlanResult:
         t0 = time.perf_counter()
@@ -108,6 +138,10 @@ class ImageBasedPlanner:
             return failure(self.name, "start equals goal: nothing to plan", time.perf_counter() - t0)
         segments = feats.segments_m if feats is not None else np.zeros((0, 2, 2))
         stats: dict[str, float] = {"segments": float(segments.shape[0])}
+        if self.uses_corroboration and grid is not None and segments.shape[0]:
+            keep = corroborated_segments(segments, grid, float(self.corroboration_m), problem.outside_is_obstacle)
+            segments = segments[keep]
+            stats["segments_corroborated"] = float(segments.shape[0])
 
         # --- candidate way-points
         parts = []

@@ -53,8 +53,13 @@ class EpisodeRecord:
 
 def run_episode(seed: int, planner: str = "image_based", map_kind: str = "stereo", difficulty: str = "default",
                 env_kwargs: dict[str, Any] | None = None, video: bool = False,
-                progress: Callable[[float, str], None] | None = None) -> tuple[dict[str, Any], EpisodeRecord]:
-    """Run one episode; returns the metrics dict and the record for pictures."""
+                progress: Callable[[float, str], None] | None = None,
+                track_true_pose: bool = False) -> tuple[dict[str, Any], EpisodeRecord]:
+    """Run one episode; returns the metrics dict and the record for pictures.
+
+    ``track_true_pose`` (evaluation of the controller alone) feeds the true pose to pure pursuit
+    instead of the EKF estimate; everything else is unchanged.
+    """
     if map_kind not in MAP_CHOICES:
         raise ValueError(f"map_kind={map_kind!r} must be one of {MAP_CHOICES}")
     wall0 = time.perf_counter()
@@ -74,17 +79,22 @@ def run_episode(seed: int, planner: str = "image_based", map_kind: str = "stereo
         max_steps = env.spec.max_episode_steps if env.spec is not None else 1200
         unwrapped = env.unwrapped
         if status.ok:
+            override = None
             while True:
-                action = agent.act(obs)
-                obs, _, terminated, truncated, info = env.step(action)
-                steps += 1
+                if track_true_pose:
+                    tp = unwrapped.ground_truth().ugv_pose
+                    override = (float(tp[0]), float(tp[1]), float(tp[5]))
+                action = agent.act(obs, pose_override=override)
+                # the estimate and the truth at the same instant: the time of this observation
                 truth = unwrapped.ground_truth().ugv_pose
+                est = agent.pose_estimate()
                 rec.true_xy.append(truth[:2].copy())
                 rec.true_yaw.append(float(truth[5]))
-                est = agent.pose_estimate()
                 rec.est_xy.append(np.array(est[:2]))
                 rec.est_yaw.append(float(est[2]))
                 rec.t_s.append(float(obs["time_s"][0]))
+                obs, _, terminated, truncated, info = env.step(action)
+                steps += 1
                 rec.v_cmd.append(float(action[0]))
                 rec.w_cmd.append(float(action[1]))
                 if video and steps % 4 == 0:
@@ -94,6 +104,9 @@ def run_episode(seed: int, planner: str = "image_based", map_kind: str = "stereo
                 score = info["score"]
                 if terminated or truncated:
                     reason = info["termination"] or ("time_limit" if truncated else None)
+                    break
+                if agent.gave_up is not None:
+                    reason = agent.gave_up
                     break
         metrics = _metrics(seed, planner, map_kind, difficulty, score, reason, agent, status, rec, steps)
         metrics["wall_s"] = time.perf_counter() - wall0

@@ -271,3 +271,24 @@ def test_grid_corner_candidates_sit_diagonally_outside_the_corners_of_a_box() ->
     assert contour_corner_candidates(occ, grid, max_corners=2).shape == (2, 2)
     assert contour_corner_candidates(occ, grid, max_corners=0).shape == (0, 2)
     assert contour_corner_candidates(np.zeros((40, 50), dtype=bool), grid).shape == (0, 2)
+
+
+def test_default_config_ignores_segments_the_map_does_not_corroborate() -> None:
+    """A Hough segment on bare ground (nothing occupied under it) walls off the paper-faithful planner
+    but not the default one; a segment along a real obstacle's edge still counts."""
+    occ = np.zeros((81, 81), dtype=bool)
+    occ[10:20, 60:70] = True  # a box far from the route
+    grid = GridMap(occ, 0.05, (0.0, 0.0))
+    wall = np.array([[[2.0, 0.5], [2.0, 3.5]]])  # a texture "edge" across the whole route, no obstacle
+    box_edge = np.array([[[3.0, 0.5], [3.5, 0.5]]])  # the box's bottom edge (y = 0.5, x 3.0..3.5)
+    corners = np.array([[2.0, 3.8], [2.0, 0.2]])
+    feats = Features(corners, np.concatenate([wall, box_edge]))
+    problem = PlanProblem(grid, None, (1.0, 2.0), (3.0, 2.0), 0.2, features=feats)
+    from planning.image_based import corroborated_segments
+
+    keep = corroborated_segments(feats.segments_m, grid, 0.15, True)
+    assert keep.tolist() == [False, True]
+    default = make_planner("image_based").plan(problem)
+    assert default.success and default.cost_m == pytest.approx(2.0, abs=1e-9)
+    paper = make_planner("image_based_paper").plan(problem)
+    assert not paper.success or paper.cost_m > 2.0 + 1e-6
