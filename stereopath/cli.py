@@ -14,15 +14,11 @@ def build_parser() -> argparse.ArgumentParser:
         "(a UAV's stereo survey guides a UGV around hills, pits and boxes).",
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    from stereopath import episode_cmd
+    from stereopath import bench_cmd, episode_cmd, perceive_cmd
 
     episode_cmd.add_parser(sub)
-    try:
-        from stereopath import perceive_cmd
-    except ImportError:  # perception not installed in this build
-        perceive_cmd = None  # type: ignore[assignment]
-    if perceive_cmd is not None:
-        perceive_cmd.add_parser(sub)
+    bench_cmd.add_parser(sub)
+    perceive_cmd.add_parser(sub)
     return parser
 
 

@@ -1,0 +1,217 @@
+"""The stereo calibration and the pixel <-> world transform of the left camera.
+
+Pinhole model of Hartley & Zisserman, *Multiple View Geometry*, 2nd ed., ch. 6, with the OpenCV
+camera frame (x right, y down, z along the optical axis) and the conventions of
+docs/CONVENTIONS.md: a rectified pair whose right camera sits at +baseline along the left camera's
+x axis, disparity d = u_left - u_right = f B / z.
+
+The calibration is a plain dict (the env's ``info["calibration"]`` or the CLI's CALIB.json) with
+``fx, fy, cx, cy`` (or ``K``), ``baseline_m`` and optionally ``image_size`` (W, H),
+``camera_height_m``, ``left_pose`` (4x4 camera-to-world) and a disparity range
+(``min_disparity``, ``num_disparities``). Without ``left_pose`` the left camera is taken to look
+straight down from (-B/2, 0, camera_height_m), the env's rig.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+#: camera-to-world rotation of a camera looking straight down with the image top towards +y
+R_WORLD_FROM_NADIR = np.array([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]])
+R_WORLD_FROM_NADIR.setflags(write=False)
+
+
+def _positive(cal: Mapping[str, Any], key: str) -> float:
+    try:
+        value = float(cal[key])
+    except (TypeError, ValueError):
+        raise ValueError(f"calibration {key!r} must be a number, got {cal[key]!r}") from None
+    if not math.isfinite(value) or value <= 0.0:
+        raise ValueError(f"calibration {key!r} must be finite and > 0, got {value!r}")
+    return value
+
+
+def _finite(cal: Mapping[str, Any], key: str) -> float:
+    try:
+        value = float(cal[key])
+    except (TypeError, ValueError):
+        raise ValueError(f"calibration {key!r} must be a number, got {cal[key]!r}") from None
+    if not math.isfinite(value):
+        raise ValueError(f"calibration {key!r} must be finite, got {value!r}")
+    return value
+
+
+@dataclass(frozen=True)
+class StereoCalibration:
+    """A validated rectified-stereo calibration (see the module docstring for the dict keys)."""
+
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    baseline_m: float
+    image_size: tuple[int, int] | None  # (W, H)
+    camera_height_m: float | None
+    left_pose: np.ndarray | None  # 4x4 camera-to-world of the left camera, as given
+    min_disparity: int | None = None
+    num_disparities: int | None = None
+
+    @classmethod
+    def from_dict(cls, cal: Mapping[str, Any]) -> StereoCalibration:
+        if not isinstance(cal, Mapping):
+            raise ValueError(f"calibration must be a dict, got {type(cal).__name__}")
+        if "K" in cal and not all(k in cal for k in ("fx", "fy", "cx", "cy")):
+            k = np.asarray(cal["K"], dtype=float)
+            if k.shape != (3, 3):
+                raise ValueError(f"calibration 'K' must be 3x3, got shape {k.shape}")
+            cal = {**cal, "fx": k[0, 0], "fy": k[1, 1], "cx": k[0, 2], "cy": k[1, 2]}
+        missing = [k for k in ("fx", "fy", "cx", "cy", "baseline_m") if k not in cal]
+        if missing:
+            raise ValueError(f"calibration lacks {missing} (needs fx, fy, cx, cy or K, and baseline_m)")
+        fx, fy = _positive(cal, "fx"), _positive(cal, "fy")
+        cx, cy = _finite(cal, "cx"), _finite(cal, "cy")
+        baseline = _positive(cal, "baseline_m")
+        size = None
+        if cal.get("image_size") is not None:
+            s = tuple(cal["image_size"])
+            if len(s) != 2 or any(int(v) != v or int(v) <= 0 for v in s):
+                raise ValueError(f"calibration 'image_size' must be (W, H) positive integers, got {s!r}")
+            size = (int(s[0]), int(s[1]))
+        height = _positive(cal, "camera_height_m") if cal.get("camera_height_m") is not None else None
+        pose = None
+        if cal.get("left_pose") is not None:
+            pose = np.asarray(cal["left_pose"], dtype=float)
+            if pose.shape != (4, 4) or not np.all(np.isfinite(pose)):
+                raise ValueError(f"calibration 'left_pose' must be a finite 4x4 matrix, got shape {pose.shape}")
+            rot = pose[:3, :3]
+            if not np.allclose(rot @ rot.T, np.eye(3), atol=1e-6):
+                raise ValueError("calibration 'left_pose' rotation is not orthonormal")
+        min_d = num_d = None
+        if cal.get("min_disparity") is not None:
+            min_d = int(cal["min_disparity"])
+        if cal.get("num_disparities") is not None:
+            num_d = int(cal["num_disparities"])
+            if num_d <= 0 or num_d % 16:
+                raise ValueError(f"calibration 'num_disparities'={num_d} must be a positive multiple of 16")
+        return cls(fx, fy, cx, cy, baseline, size, height, pose, min_d, num_d)
+
+    @property
+    def K(self) -> np.ndarray:  # noqa: N802 (the conventional name)
+        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
+
+    def to_dict(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"fx": self.fx, "fy": self.fy, "cx": self.cx, "cy": self.cy,
+                               "baseline_m": self.baseline_m}
+        if self.image_size is not None:
+            out["image_size"] = list(self.image_size)
+        if self.camera_height_m is not None:
+            out["camera_height_m"] = self.camera_height_m
+        if self.left_pose is not None:
+            out["left_pose"] = self.left_pose.tolist()
+        if self.min_disparity is not None:
+            out["min_disparity"] = self.min_disparity
+        if self.num_disparities is not None:
+            out["num_disparities"] = self.num_disparities
+        return out
+
+
+@dataclass(frozen=True)
+class PixelWorldTransform:
+    """Left-camera pixel <-> world metres.
+
+    ``pose`` is the left camera's 4x4 camera-to-world transform (OpenCV camera frame). ``focal_b``
+    = fx * baseline turns disparity into depth along the optical axis.
+    """
+
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    baseline_m: float
+    pose: np.ndarray
+
+    @classmethod
+    def from_calibration(cls, cal: StereoCalibration, camera_height_m: float) -> PixelWorldTransform:
+        if cal.left_pose is not None:
+            pose = cal.left_pose.copy()
+        else:
+            pose = np.eye(4)
+            pose[:3, :3] = R_WORLD_FROM_NADIR
+            pose[:3, 3] = (-cal.baseline_m / 2.0, 0.0, camera_height_m)
+        return cls(cal.fx, cal.fy, cal.cx, cal.cy, cal.baseline_m, pose)
+
+    @property
+    def rotation(self) -> np.ndarray:
+        return self.pose[:3, :3]
+
+    @property
+    def position_m(self) -> np.ndarray:
+        return self.pose[:3, 3]
+
+    def depth_from_disparity(self, disparity_px: np.ndarray) -> np.ndarray:
+        """z = fx B / d [m]; NaN where d is not a positive finite number."""
+        d = np.asarray(disparity_px, dtype=np.float64)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            z = self.fx * self.baseline_m / d
+        return np.where(np.isfinite(d) & (d > 0), z, np.nan)
+
+    def disparity_from_depth(self, depth_m: np.ndarray) -> np.ndarray:
+        return self.fx * self.baseline_m / np.asarray(depth_m, dtype=np.float64)
+
+    def rays(self, uv_px: np.ndarray) -> np.ndarray:
+        """World directions (N, 3) of pixels, scaled so that one unit is one metre of optical-axis depth."""
+        uv = np.atleast_2d(np.asarray(uv_px, dtype=np.float64))
+        rc = np.stack([(uv[:, 0] - self.cx) / self.fx, (uv[:, 1] - self.cy) / self.fy,
+                       np.ones(len(uv))], axis=1)
+        return rc @ self.rotation.T
+
+    def pixel_to_world(self, uv_px: np.ndarray, depth_m: np.ndarray) -> np.ndarray:
+        """World points (N, 3) of pixels (N, 2) at optical-axis depths (N,)."""
+        rays = self.rays(uv_px)
+        z = np.broadcast_to(np.asarray(depth_m, dtype=np.float64), (len(rays),))
+        return rays * z[:, None] + self.position_m
+
+    def pixel_to_plane(self, uv_px: np.ndarray, plane: tuple[float, float, float] | float = 0.0) -> np.ndarray:
+        """World points (N, 3) where pixels' rays meet the surface Z = a + b x + c y (or Z = const).
+
+        Rays parallel to the surface give NaN.
+        """
+        a, b, c = (float(plane), 0.0, 0.0) if np.isscalar(plane) else tuple(float(v) for v in plane)
+        rays = self.rays(uv_px)
+        p = self.position_m
+        # solve p_z + t r_z = a + b (p_x + t r_x) + c (p_y + t r_y)
+        denom = rays[:, 2] - b * rays[:, 0] - c * rays[:, 1]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = (a + b * p[0] + c * p[1] - p[2]) / denom
+        t = np.where((np.abs(denom) > 1e-12) & (t > 0), t, np.nan)
+        return rays * t[:, None] + p
+
+    def world_to_pixel(self, xyz_m: np.ndarray) -> np.ndarray:
+        """Pixel coordinates (N, 2) of world points (N, 3); points behind the camera give NaN."""
+        pts = np.atleast_2d(np.asarray(xyz_m, dtype=np.float64))
+        pc = (pts - self.position_m) @ self.rotation
+        z = pc[:, 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            uv = np.stack([self.cx + self.fx * pc[:, 0] / z, self.cy + self.fy * pc[:, 1] / z], axis=1)
+        uv[z <= 0] = np.nan
+        return uv
+
+    def depth_of_world(self, xyz_m: np.ndarray) -> np.ndarray:
+        """Optical-axis depth (N,) of world points."""
+        pts = np.atleast_2d(np.asarray(xyz_m, dtype=np.float64))
+        return ((pts - self.position_m) @ self.rotation)[:, 2]
+
+    def ground_scale_m_per_px(self, ground_z_m: float = 0.0) -> float:
+        """Metres on the ground per pixel at the image centre."""
+        centre = self.pixel_to_plane(np.array([[self.cx, self.cy]]), ground_z_m)[0]
+        depth = float(self.depth_of_world(centre[None])[0])
+        return depth / self.fx
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"fx": self.fx, "fy": self.fy, "cx": self.cx, "cy": self.cy, "baseline_m": self.baseline_m,
+                "left_pose": self.pose.tolist()}

@@ -1,0 +1,148 @@
+"""The goal: a disc of known radius and colour, found by the circle Hough transform.
+
+Reference: H. K. Yuen, J. Princen, J. Illingworth and J. Kittler, "Comparative study of Hough
+Transform methods for circle finding", Image and Vision Computing 8(1), 1990 (the gradient-based
+two-stage CHT: centres voted along edge gradients, then the radius) -- OpenCV's
+``HOUGH_GRADIENT_ALT`` variant, whose ``param2`` is a circle-perfectness threshold in (0, 1]; the
+paper's "sensitivity" 0.9 is used there.
+
+The radius band [Rmin, Rmax] in pixels is ``radius_band`` times the radius the goal's world radius
+projects to at the ground's depth (0.5..2 x 20.2 px = the paper's 10..40 px at the default rig).
+The transform runs on the saturation channel (the goal and every distractor are saturated discs on
+an unsaturated ground); each circle is then checked against the goal's hue and its expected radius,
+so a disc of another colour, or of the goal's colour but another size, is never chosen. The centre
+is refined to the centroid of the goal-coloured blob inside the circle and projected onto the
+ground plane.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from perception.calibration import PixelWorldTransform
+
+
+@dataclass(frozen=True)
+class GoalDetection:
+    x_m: float
+    y_m: float
+    radius_m: float  # measured radius on the ground
+    centre_px: tuple[float, float]
+    radius_px: float
+    fill: float  # fraction of goal-coloured pixels inside the circle
+    candidates: int  # circles the transform found (before the colour and radius checks)
+
+    def to_dict(self) -> dict:
+        return {"x_m": self.x_m, "y_m": self.y_m, "radius_m": self.radius_m, "centre_px": list(self.centre_px),
+                "radius_px": self.radius_px, "fill": self.fill, "candidates": self.candidates}
+
+
+def rgb_to_hue_deg(rgb: tuple[int, int, int]) -> float:
+    px = np.array([[rgb]], np.uint8)
+    return float(cv2.cvtColor(px, cv2.COLOR_RGB2HSV_FULL)[0, 0, 0]) * 360.0 / 256.0
+
+
+def hue_mask(hsv_full: np.ndarray, hue_deg: float, tol_deg: float, min_sat: int, min_val: int) -> np.ndarray:
+    """Pixels within ``tol_deg`` of a hue (HSV_FULL image, hue 0..255 = 0..360 deg) and saturated."""
+    hue = hsv_full[:, :, 0].astype(np.float32) * (360.0 / 256.0)
+    diff = np.abs((hue - hue_deg + 180.0) % 360.0 - 180.0)
+    return (diff <= tol_deg) & (hsv_full[:, :, 1] >= min_sat) & (hsv_full[:, :, 2] >= min_val)
+
+
+def expected_radius_px(transform: PixelWorldTransform, radius_m: float, ground_z_m: float,
+                       uv: tuple[float, float] | None = None) -> float:
+    """Image radius of a horizontal disc of ``radius_m`` on the ground (at the image centre or ``uv``)."""
+    p = np.array([[transform.cx, transform.cy]]) if uv is None else np.array([uv], dtype=float)
+    pt = transform.pixel_to_plane(p, ground_z_m)
+    depth = float(transform.depth_of_world(pt)[0])
+    return transform.fx * radius_m / depth if depth > 0 and math.isfinite(depth) else float("nan")
+
+
+def goal_in_world(det: GoalDetection, transform: PixelWorldTransform, ground: tuple[float, float, float] | float,
+                  disc_height_m: float) -> GoalDetection:
+    """The same detection projected onto another ground surface."""
+    gc = (float(ground), 0.0, 0.0) if np.isscalar(ground) else tuple(float(v) for v in ground)
+    plane = (gc[0] + disc_height_m, gc[1], gc[2])
+    world = transform.pixel_to_plane(np.array([det.centre_px]), plane)[0]
+    rim = transform.pixel_to_plane(np.array([[det.centre_px[0] + det.radius_px, det.centre_px[1]]]), plane)[0]
+    return GoalDetection(float(world[0]), float(world[1]), float(np.linalg.norm(rim[:2] - world[:2])),
+                         det.centre_px, det.radius_px, det.fill, det.candidates)
+
+
+def find_goal(rgb: np.ndarray, transform: PixelWorldTransform, radius_m: float, goal_rgb: tuple[int, int, int],
+              ground: tuple[float, float, float] | float, disc_height_m: float, radius_band: tuple[float, float],
+              sensitivity: float, hue_tolerance_deg: float, min_saturation: int, min_fill: float,
+              max_radius_error: float, roi: tuple[int, int, int, int] | None = None,
+              hsv_full: np.ndarray | None = None) -> tuple[GoalDetection | None, str]:
+    """The goal, or None and the reason it was not found (see the module docstring)."""
+    gc = (float(ground), 0.0, 0.0) if np.isscalar(ground) else tuple(float(v) for v in ground)
+    r_exp = expected_radius_px(transform, radius_m, gc[0])
+    if not math.isfinite(r_exp) or r_exp < 2.0:
+        return None, f"the goal's radius {radius_m} m projects to {r_exp:.2f} px: too small to detect"
+    r_min = max(1, int(math.floor(radius_band[0] * r_exp)))
+    r_max = max(r_min + 1, int(math.ceil(radius_band[1] * r_exp)))
+    h, w = rgb.shape[:2]
+    v0, v1, u0, u1 = roi if roi is not None else (0, h, 0, w)
+    if hsv_full is None:
+        hsv_full = cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV_FULL)
+    sat = np.ascontiguousarray(hsv_full[v0:v1, u0:u1, 1])
+    sat = cv2.GaussianBlur(sat, (5, 5), 1.0)
+    # accumulator at half resolution (dp=2): the centre is refined on the blob at full resolution
+    circles = cv2.HoughCircles(sat, cv2.HOUGH_GRADIENT_ALT, dp=2.0, minDist=float(2 * r_min), param1=300.0,
+                               param2=float(sensitivity), minRadius=r_min, maxRadius=r_max)
+    n_found = 0 if circles is None else int(circles.shape[1])
+    if n_found == 0:
+        return None, f"no circle with a radius of {r_min}..{r_max} px in the image"
+    goal_hue = rgb_to_hue_deg(goal_rgb)
+    hsv_roi = hsv_full[v0:v1, u0:u1]
+
+    def goal_mask(a0: int, a1: int, b0: int, b1: int) -> np.ndarray:
+        return hue_mask(hsv_roi[a0:a1, b0:b1], goal_hue, hue_tolerance_deg, min_saturation, 60)
+
+    rows_roi, cols_roi = hsv_roi.shape[:2]
+    best: tuple[float, float, float, float, float] | None = None
+    rejected: list[str] = []
+    for cu, cv, cr in circles[0]:
+        r_here = expected_radius_px(transform, radius_m, gc[0], (cu + u0, cv + v0))
+        rad_err = cr / r_here - 1.0
+        a0, a1 = int(max(cv - cr - 2, 0)), int(min(cv + cr + 3, rows_roi))
+        b0, b1 = int(max(cu - cr - 2, 0)), int(min(cu + cr + 3, cols_roi))
+        sub = goal_mask(a0, a1, b0, b1)
+        yy, xx = np.ogrid[a0:a1, b0:b1]
+        inside = (xx - cu) ** 2 + (yy - cv) ** 2 <= (0.8 * cr) ** 2
+        fill = float(sub[inside].mean()) if inside.any() else 0.0
+        if fill < min_fill:
+            rejected.append(f"circle at ({cu + u0:.0f}, {cv + v0:.0f}) r={cr:.1f} px: {fill:.0%} goal colour")
+            continue
+        if abs(rad_err) > max_radius_error:
+            rejected.append(f"circle at ({cu + u0:.0f}, {cv + v0:.0f}) r={cr:.1f} px: radius {cr:.1f} px "
+                            f"vs expected {r_here:.1f} px")
+            continue
+        score = fill - abs(rad_err)
+        if best is None or score > best[0]:
+            best = (score, float(cu), float(cv), float(cr), fill)
+    if best is None:
+        return None, "no goal-coloured circle of the goal's radius: " + "; ".join(rejected[:4])
+    _, cu, cv, cr, fill = best
+    # centroid of the goal-coloured blob under the circle (sub-pixel centre)
+    a0, a1 = int(max(cv - 1.5 * cr, 0)), int(min(cv + 1.5 * cr + 1, rows_roi))
+    b0, b1 = int(max(cu - 1.5 * cr, 0)), int(min(cu + 1.5 * cr + 1, cols_roi))
+    sub = goal_mask(a0, a1, b0, b1).astype(np.uint8)
+    n, lab, stats, cents = cv2.connectedComponentsWithStats(sub, connectivity=8)
+    k = lab[int(round(cv)) - a0, int(round(cu)) - b0] if n > 1 else 0
+    if k > 0:
+        cu_r, cv_r = cents[k][0] + b0, cents[k][1] + a0
+        area = float(stats[k, cv2.CC_STAT_AREA])
+        r_px = math.sqrt(area / math.pi)
+    else:
+        cu_r, cv_r, r_px = cu, cv, cr
+    centre_px = (cu_r + u0, cv_r + v0)
+    plane = (gc[0] + disc_height_m, gc[1], gc[2])
+    world = transform.pixel_to_plane(np.array([centre_px]), plane)[0]
+    rim = transform.pixel_to_plane(np.array([[centre_px[0] + r_px, centre_px[1]]]), plane)[0]
+    return GoalDetection(float(world[0]), float(world[1]), float(np.linalg.norm(rim[:2] - world[:2])),
+                         (float(centre_px[0]), float(centre_px[1])), float(r_px), fill, n_found), "ok"

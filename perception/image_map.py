@@ -1,0 +1,56 @@
+"""The paper's single-image occupancy grid: colour thresholding of the left image alone.
+
+Reference: the occupancy grid as "the binary representation of the original terrain image" on
+which the paper's A* and PRM baselines run (Iz & Unel, Sec. I and III); the binarisation is a fixed
+threshold on the HSV saturation and value channels (A. R. Smith, "Color Gamut Transform Pairs",
+SIGGRAPH 1978, for the HSV model): the ground, hills and pits share one low-saturation earth tone,
+boxes are saturated. No disparity, depth or height is used -- by construction this map cannot see
+hills or pits, which is the point of the comparison.
+
+Pixels are mapped to the world grid through the calibration alone: each cell centre is projected
+onto the image at the world's ground level Z = 0 (depth-blind, so a box's top is placed where its
+image falls on the ground). Blobs smaller than ``min_blob_area_px`` are dropped; the start (the
+UGV) and the goal are masked out by their detections.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from perception.calibration import PixelWorldTransform
+from perception.grid import GridSpec
+
+
+def saturated_mask(hsv_full: np.ndarray, min_saturation: int, min_value: int, min_blob_area_px: int,
+                   exclude_px: np.ndarray | None = None) -> np.ndarray:
+    """Boolean pixel mask of strongly coloured pixels, small blobs and ``exclude_px`` removed."""
+    mask = (hsv_full[:, :, 1] >= min_saturation) & (hsv_full[:, :, 2] >= min_value)
+    if exclude_px is not None:
+        mask &= ~exclude_px
+    if min_blob_area_px > 1 and mask.any():
+        n, lab, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
+        keep = np.zeros(n, bool)
+        keep[1:] = stats[1:, cv2.CC_STAT_AREA] >= min_blob_area_px
+        mask = keep[lab]
+    return mask
+
+
+def occupancy_grid(mask_px: np.ndarray, transform: PixelWorldTransform, grid: GridSpec, ground_z_m: float = 0.0
+                   ) -> np.ndarray:
+    """Cells whose centre, projected at Z = ``ground_z_m``, falls on (within half a cell of) a masked pixel."""
+    xs, ys = grid.centres_m()
+    pts = np.stack([xs.ravel(), ys.ravel(), np.full(xs.size, ground_z_m)], axis=1)
+    uv = transform.world_to_pixel(pts)
+    half_cell_px = 0.5 * grid.cell_size_m / transform.ground_scale_m_per_px(ground_z_m)
+    r = max(0, int(np.floor(half_cell_px)))
+    m = mask_px.astype(np.uint8)
+    if r > 0:
+        m = cv2.dilate(m, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1)))
+    h, w = m.shape
+    u = np.rint(uv[:, 0])
+    v = np.rint(uv[:, 1])
+    inside = np.isfinite(u) & np.isfinite(v) & (u >= 0) & (u < w) & (v >= 0) & (v < h)
+    occ = np.zeros(xs.size, bool)
+    occ[inside] = m[v[inside].astype(int), u[inside].astype(int)] > 0
+    return occ.reshape(grid.shape)

@@ -1,0 +1,189 @@
+"""The start: the UGV's ArUco marker, its world position and heading.
+
+Reference: S. Garrido-Jurado, R. Munoz-Salinas, F. J. Madrid-Cuevas and M. J. Marin-Jimenez,
+"Automatic generation and detection of highly reliable fiducial markers under occlusion",
+Pattern Recognition 47(6), 2014 -- OpenCV's ``ArucoDetector``: adaptive thresholding, contour
+polygons with four corners, perspective removal, bit extraction and dictionary lookup with error
+correction; corners refined to sub-pixel accuracy on the image gradient (CORNER_REFINE_SUBPIX), then -- since at
+~16 px per side that still jitters by degrees -- re-estimated by aligning the marker's known
+pattern to the image (:mod:`perception.marker_refine`).
+
+World pose (docs/CONVENTIONS.md): the marker plane lies ``marker_height_m`` above the ground under
+the UGV. Each corner's ray is intersected with that plane (the ground plane from stereo when there
+is one, else Z = 0), the position is the intersection of the marker's diagonals (the projective
+centre) and the heading is the world direction of corner 0 -> corner 1, averaged with the parallel
+edge 3 -> 2 and with the two perpendicular edges turned by -90 deg.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from perception.calibration import PixelWorldTransform
+from perception.marker_refine import refine_point_sampled
+
+
+@dataclass(frozen=True)
+class MarkerDetection:
+    marker_id: int
+    corners_px: np.ndarray  # (4, 2) float: ArUco order (top-left, top-right, bottom-right, bottom-left)
+
+
+@dataclass(frozen=True)
+class StartPose:
+    """The UGV's pose from its marker: world position of its centre on the ground and heading."""
+
+    x_m: float
+    y_m: float
+    yaw_rad: float
+    marker_id: int
+    centre_px: tuple[float, float]
+    corners_px: np.ndarray  # (4, 2)
+    corners_m: np.ndarray  # (4, 3) corner positions on the marker plane
+    ground_z_m: float  # ground height assumed under the UGV
+    side_m: float  # measured side length of the marker (a check against the documented size)
+
+    def to_dict(self) -> dict:
+        return {"x_m": self.x_m, "y_m": self.y_m, "yaw_rad": self.yaw_rad, "yaw_deg": math.degrees(self.yaw_rad),
+                "marker_id": self.marker_id, "centre_px": list(self.centre_px),
+                "corners_px": self.corners_px.tolist(), "ground_z_m": self.ground_z_m, "side_m": self.side_m}
+
+
+def aruco_dictionary(name: str) -> cv2.aruco.Dictionary:
+    return cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, name))
+
+
+def make_detector(dictionary_name: str, subpixel: bool = True, marker_px: float | None = None
+                  ) -> cv2.aruco.ArucoDetector:
+    """An ArucoDetector; ``marker_px`` (expected side in pixels) sizes the corner refinement window."""
+    params = cv2.aruco.DetectorParameters()
+    if marker_px is not None:
+        # one adaptive-threshold window of about 0.7 marker sides instead of OpenCV's sweep 3..23
+        win = int(min(23, max(3, round(0.7 * marker_px)))) | 1
+        params.adaptiveThreshWinSizeMin = win
+        params.adaptiveThreshWinSizeMax = win
+        params.adaptiveThreshWinSizeStep = 10
+        # small markers (2-3 px per bit): sample each bit finer and away from its blurred borders
+        params.perspectiveRemovePixelPerCell = 8
+        params.perspectiveRemoveIgnoredMarginPerCell = 0.3
+    if subpixel:
+        params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
+        # the refinement window must stay inside one marker cell (side / 6 for a 4x4 marker + border)
+        win = 3 if marker_px is None else int(max(2, min(5, round(marker_px / 6.0))))
+        params.cornerRefinementWinSize = win
+        params.cornerRefinementMinAccuracy = 0.01
+        params.cornerRefinementMaxIterations = 50
+    return cv2.aruco.ArucoDetector(aruco_dictionary(dictionary_name), params)
+
+
+def detect_markers(image: np.ndarray, detector: cv2.aruco.ArucoDetector) -> list[MarkerDetection]:
+    """All markers of the detector's dictionary in an RGB or grey uint8 image."""
+    gray = cv2.cvtColor(image, cv2.COLOR_RGB2GRAY) if image.ndim == 3 else image
+    corners, ids, _ = detector.detectMarkers(gray)
+    if ids is None or len(corners) == 0:
+        return []
+    return [MarkerDetection(int(i), np.asarray(c, dtype=np.float64).reshape(4, 2))
+            for c, i in zip(corners, ids.ravel(), strict=True)]
+
+
+def _diagonal_intersection(c: np.ndarray) -> np.ndarray:
+    """Intersection of the diagonals 0-2 and 1-3 of a quadrilateral (N=4, 2)."""
+    p, r = c[0], c[2] - c[0]
+    q, s = c[1], c[3] - c[1]
+    cross = r[0] * s[1] - r[1] * s[0]
+    if abs(cross) < 1e-12:
+        return c.mean(axis=0)
+    t = ((q[0] - p[0]) * s[1] - (q[1] - p[1]) * s[0]) / cross
+    return p + t * r
+
+
+def start_pose(marker: MarkerDetection, transform: PixelWorldTransform, marker_height_m: float,
+               ground: tuple[float, float, float] | float = 0.0) -> StartPose:
+    """World pose of the UGV from one marker detection (see the module docstring).
+
+    ``ground`` is the ground surface Z = a + b x + c y (or a constant) under the UGV.
+    """
+    gc = (float(ground), 0.0, 0.0) if np.isscalar(ground) else tuple(float(v) for v in ground)
+    plane = (gc[0] + marker_height_m, gc[1], gc[2])
+    pts = np.vstack([marker.corners_px, _diagonal_intersection(marker.corners_px)[None]])
+    world = transform.pixel_to_plane(pts, plane)
+    if not np.all(np.isfinite(world)):
+        raise ValueError("the marker's rays do not meet the marker plane (camera looking away from the ground)")
+    c = world[:4, :2]
+    forward = (c[1] - c[0]) + (c[2] - c[3])
+    up = (c[0] - c[3]) + (c[1] - c[2])  # marker bottom -> top = the UGV's +y (left)
+    heading = forward + np.array([up[1], -up[0]])  # up turned by -90 deg points forward too
+    yaw = math.atan2(heading[1], heading[0])
+    sides = np.linalg.norm(np.roll(c, -1, axis=0) - c, axis=1)
+    centre = world[4]
+    ground_z = gc[0] + gc[1] * centre[0] + gc[2] * centre[1]
+    ctr_px = pts[4]
+    return StartPose(float(centre[0]), float(centre[1]), yaw, marker.marker_id, (float(ctr_px[0]), float(ctr_px[1])),
+                     marker.corners_px.copy(), world[:4].copy(), float(ground_z), float(sides.mean()))
+
+
+def expected_marker_px(transform: PixelWorldTransform, marker_side_m: float, marker_height_m: float) -> float:
+    """Side length in pixels of the marker seen at the image centre, on the ground (Z = 0)."""
+    centre = transform.pixel_to_plane(np.array([[transform.cx, transform.cy]]), marker_height_m)
+    depth = float(transform.depth_of_world(centre)[0])
+    return transform.fx * marker_side_m / depth if depth > 0 and math.isfinite(depth) else float("nan")
+
+
+def locate_marker(gray: np.ndarray, transform: PixelWorldTransform, marker_id: int, dictionary_name: str,
+                  marker_side_m: float, marker_height_m: float, margin_m: float, refine: bool = True,
+                  roi: tuple[int, int, int, int] | None = None) -> tuple[MarkerDetection | None, str]:
+    """The UGV's marker in pixels (corners refined), or None and the reason it was not found.
+
+    ``roi`` = (v0, v1, u0, u1) restricts the search to a window of the image.
+    """
+    marker_px = expected_marker_px(transform, marker_side_m, marker_height_m)
+    detector = make_detector(dictionary_name, True, marker_px if math.isfinite(marker_px) else None)
+    v0, v1, u0, u1 = roi if roi is not None else (0, gray.shape[0], 0, gray.shape[1])
+    window = np.ascontiguousarray(gray[v0:v1, u0:u1])
+    found = detect_markers(window, detector)
+    if not any(m.marker_id == marker_id for m in found) and math.isfinite(marker_px):
+        detector = make_detector(dictionary_name, True, None)  # OpenCV's own threshold sweep
+        found = detect_markers(window, detector)
+    found = [MarkerDetection(m.marker_id, m.corners_px + np.array([u0, v0], dtype=np.float64)) for m in found]
+    if not found:
+        return None, f"no {dictionary_name} marker detected in the image"
+    mine = [m for m in found if m.marker_id == marker_id]
+    if not mine:
+        others = sorted({m.marker_id for m in found})
+        return None, f"marker id {marker_id} not detected ({dictionary_name} ids seen: {others})"
+    if len(mine) > 1:
+        return None, f"marker id {marker_id} detected {len(mine)} times: the start is ambiguous"
+    marker = mine[0]
+    if refine:
+        refined, _ = refine_point_sampled(gray, marker.corners_px, detector.getDictionary(), marker.marker_id,
+                                          margin_m / marker_side_m)
+        marker = MarkerDetection(marker.marker_id, refined)
+    return marker, "ok"
+
+
+def check_size(pose: StartPose, marker_side_m: float, tolerance: float = 0.35) -> str | None:
+    """A reason to reject the pose when the marker's measured size contradicts the documented one."""
+    if abs(pose.side_m / marker_side_m - 1.0) > tolerance:
+        return (f"marker id {pose.marker_id} measures {pose.side_m:.3f} m, not the documented "
+                f"{marker_side_m:.3f} m: wrong calibration or a different marker")
+    return None
+
+
+def find_start(image: np.ndarray, transform: PixelWorldTransform, marker_id: int, dictionary_name: str,
+               marker_side_m: float, marker_height_m: float, ground: tuple[float, float, float] | float = 0.0,
+               refine: bool = True, margin_m: float = 0.025) -> tuple[StartPose | None, str]:
+    """The UGV's pose from one image, or None and the reason it was not found."""
+    gray = cv2.cvtColor(image, cv2.COLOR_RGB2GRAY) if image.ndim == 3 else image
+    marker, why = locate_marker(gray, transform, marker_id, dictionary_name, marker_side_m, marker_height_m,
+                                margin_m, refine)
+    if marker is None:
+        return None, why
+    pose = start_pose(marker, transform, marker_height_m, ground)
+    bad = check_size(pose, marker_side_m)
+    if bad:
+        return None, bad
+    return pose, "ok"

@@ -1,0 +1,605 @@
+"""perceive(): from a stereo pair and its calibration to a :class:`~perception.scene.SceneModel`.
+
+The stages and their modules (each module cites its algorithm):
+
+1. inputs checked (``ValueError`` naming the problem), calibration parsed
+   (:mod:`perception.calibration`), the arena's grid and its image window set up;
+2. image noise (:mod:`perception.noise`) and the epipolar check of the pair, with the right image
+   re-aligned when its rows drift (:mod:`perception.epipolar`);
+3. disparity: SGBM (:mod:`perception.stereo`), one Lucas-Kanade sub-pixel step
+   (:mod:`perception.subpixel`), silhouette disparities of untextured segments
+   (:mod:`perception.textureless`);
+4. height map (:mod:`perception.heightmap`), ground plane (:mod:`perception.groundplane`),
+   traversability (:mod:`perception.traversability`);
+5. in parallel with 3 (monocular, left image only): the start marker (:mod:`perception.markers`),
+   the goal circle (:mod:`perception.goal`), Canny edges (:mod:`perception.edges`), image FAST
+   corners (:mod:`perception.corners`) and the single-image occupancy mask
+   (:mod:`perception.image_map`);
+6. disparity corners, the paper's elimination, Hough segments and endpoint merging
+   (:mod:`perception.corners`, :mod:`perception.lines`), world coordinates for all features;
+7. the UGV's body and the goal disc cleared from both grids; reliability flags.
+
+Things not found are results (``scene.status``, ``scene.start_error`` ...), never exceptions.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Mapping
+from concurrent.futures import ThreadPoolExecutor
+from typing import Any
+
+import cv2
+import numpy as np
+
+from perception import corners as corners_mod
+from perception import epipolar, lines
+from perception.calibration import PixelWorldTransform, StereoCalibration
+from perception.config import PerceptionConfig
+from perception.edges import canny_edges
+from perception.goal import GoalDetection, find_goal, goal_in_world
+from perception.grid import GridSpec
+from perception.groundplane import GroundPlane, fit_ground_plane
+from perception.heightmap import build_height_map
+from perception.image_map import occupancy_grid, saturated_mask
+from perception.markers import MarkerDetection, StartPose, check_size, find_start, locate_marker, start_pose
+from perception.noise import noise_sigma
+from perception.scene import Reliability, SceneFeatures, SceneModel
+from perception.stereo import DisparityRange, arena_roi, derive_range, sgbm_disparity
+from perception.subpixel import refine_disparity
+from perception.textureless import segment_disparity, untrusted_band
+from perception.traversability import TraversabilityMap, traversability
+
+_EMPTY2 = np.zeros((0, 2))
+
+
+# --- inputs ---------------------------------------------------------------------------------------
+def check_image(name: str, img: Any) -> np.ndarray:
+    """A contiguous (H, W, 3) uint8 RGB image, or ValueError naming the problem."""
+    if not isinstance(img, np.ndarray):
+        raise ValueError(f"{name} image must be a numpy array, got {type(img).__name__}")
+    if img.size == 0:
+        raise ValueError(f"{name} image is empty (shape {img.shape})")
+    if img.dtype != np.uint8:
+        raise ValueError(f"{name} image must have dtype uint8, got {img.dtype}")
+    if img.ndim == 2:
+        img = np.repeat(img[:, :, None], 3, axis=2)
+    if img.ndim != 3 or img.shape[2] != 3:
+        raise ValueError(f"{name} image must be (H, W, 3) RGB or (H, W) grey, got shape {img.shape}")
+    if min(img.shape[:2]) < 32:
+        raise ValueError(f"{name} image is too small for stereo matching (shape {img.shape}, need >= 32x32)")
+    return np.ascontiguousarray(img)
+
+
+def _check_pair(left: Any, right: Any, calibration: Mapping[str, Any]) -> tuple[np.ndarray, np.ndarray,
+                                                                                  StereoCalibration]:
+    lft = check_image("left", left)
+    rgt = check_image("right", right)
+    if lft.shape != rgt.shape:
+        raise ValueError(f"left and right images differ in size: {lft.shape} vs {rgt.shape}")
+    cal = StereoCalibration.from_dict(calibration)
+    if cal.image_size is not None and tuple(cal.image_size) != (lft.shape[1], lft.shape[0]):
+        raise ValueError(f"calibration image_size {cal.image_size} (W, H) does not match the images "
+                         f"({lft.shape[1]}, {lft.shape[0]})")
+    return lft, rgt, cal
+
+
+# --- geometry set-up ---------------------------------------------------------------------------------
+def _arena_grid(config: PerceptionConfig, transform: PixelWorldTransform, shape: tuple[int, int]) -> GridSpec:
+    cell = config.maps.cell_size_m
+    if config.arena_size_m is not None:
+        half = config.arena_size_m / 2.0
+        cx, cy = config.arena_center_m
+        return GridSpec.covering(cx - half, cx + half, cy - half, cy + half, cell)
+    h, w = shape
+    corners = np.array([[0, 0], [w - 1, 0], [w - 1, h - 1], [0, h - 1]], dtype=float)
+    ground = transform.pixel_to_plane(corners, 0.0)
+    if not np.all(np.isfinite(ground)):
+        raise ValueError("arena_size_m=None needs the whole left image to look at the ground plane")
+    x0, x1 = ground[:, 0].min(), ground[:, 0].max()
+    y0, y1 = ground[:, 1].min(), ground[:, 1].max()
+    return GridSpec.covering(math.ceil(x0 / cell) * cell, math.floor(x1 / cell) * cell,
+                             math.ceil(y0 / cell) * cell, math.floor(y1 / cell) * cell, cell)
+
+
+def _arena_bbox_px(grid: GridSpec, transform: PixelWorldTransform, relief_m: float, shape: tuple[int, int]
+                   ) -> tuple[float, float, float, float]:
+    x0, x1, y0, y1 = grid.extent_m
+    pts = np.array([[x, y, z] for x in (x0, x1) for y in (y0, y1) for z in (-relief_m, relief_m)])
+    uv = transform.world_to_pixel(pts)
+    h, w = shape
+    if not np.all(np.isfinite(uv)):
+        return (0.0, 0.0, float(w - 1), float(h - 1))
+    return (max(float(uv[:, 0].min()), 0.0), max(float(uv[:, 1].min()), 0.0),
+            min(float(uv[:, 0].max()), w - 1.0), min(float(uv[:, 1].max()), h - 1.0))
+
+
+def _arena_pixel_mask(grid: GridSpec, transform: PixelWorldTransform, shape: tuple[int, int], z: float
+                      ) -> np.ndarray:
+    x0, x1, y0, y1 = grid.extent_m
+    quad = transform.world_to_pixel(np.array([[x0, y0, z], [x1, y0, z], [x1, y1, z], [x0, y1, z]]))
+    mask = np.zeros(shape, np.uint8)
+    if np.all(np.isfinite(quad)):
+        cv2.fillConvexPoly(mask, np.rint(quad).astype(np.int32), 1)
+    return mask.astype(bool)
+
+
+def _disparity_range(config: PerceptionConfig, cal: StereoCalibration, transform: PixelWorldTransform,
+                     ground_depth_m: float | None) -> DisparityRange:
+    sp = config.stereo
+    if sp.min_disparity is not None and sp.num_disparities is not None:
+        return DisparityRange(sp.min_disparity, sp.num_disparities, "config")
+    if cal.min_disparity is not None and cal.num_disparities is not None:
+        return DisparityRange(cal.min_disparity, cal.num_disparities, "calibration")
+    if ground_depth_m is None:
+        # no camera height: search a wide range and estimate the ground from what is found
+        w = cal.image_size[0] if cal.image_size is not None else 800
+        return DisparityRange(0, max(16, int(math.ceil(w / 4 / 16)) * 16), "derived")
+    rng = derive_range(transform.fx * transform.baseline_m, ground_depth_m, sp.max_relief_m, sp.disparity_margin)
+    if sp.num_disparities is not None:
+        return DisparityRange(rng.min_disparity, sp.num_disparities, "derived")
+    return rng
+
+
+# --- the monocular half (runs beside SGBM) -----------------------------------------------------
+def _monocular(left: np.ndarray, gray: np.ndarray, hsv: np.ndarray, transform: PixelWorldTransform,
+               config: PerceptionConfig, roi4: tuple[int, int, int, int]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    t0 = time.perf_counter()
+    u = config.ugv
+    marker, why = locate_marker(gray, transform, u.marker_id, u.marker_dictionary, u.marker_side_m,
+                                u.marker_height_m, u.marker_margin_m, True, roi4)
+    out["marker"], out["marker_reason"] = marker, why
+    out["t_marker"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    g = config.goal
+    goal, why = find_goal(left, transform, g.radius_m, g.rgb, 0.0, g.height_m, g.radius_band, g.sensitivity,
+                          g.hue_tolerance_deg, g.min_saturation, g.min_fill, g.max_radius_error, roi4, hsv)
+    out["goal"], out["goal_reason"] = goal, why
+    out["t_goal"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    f = config.features
+    v0, v1, u0, u1 = roi4
+    edges = np.zeros(gray.shape, bool)
+    edges[v0:v1, u0:u1] = canny_edges(gray[v0:v1, u0:u1], np.ascontiguousarray(hsv[v0:v1, u0:u1, 1]),
+                                      f.smoothing_sigma_px, f.canny_low, f.canny_high)
+    out["edges"] = edges
+    near = cv2.dilate(edges.astype(np.uint8), np.ones((2 * f.corner_edge_distance_px + 1,) * 2, np.uint8)) > 0
+    smooth = cv2.GaussianBlur(gray, (0, 0), f.smoothing_sigma_px) if f.smoothing_sigma_px > 0 else gray
+    out["image_corners"] = corners_mod.fast_corners(smooth, f.fast_threshold, f.max_corners, near)
+    out["t_features_image"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    im = config.image_map
+    sat = np.zeros(gray.shape, bool)
+    sat[v0:v1, u0:u1] = saturated_mask(hsv[v0:v1, u0:u1], im.min_saturation, im.min_value, im.min_blob_area_px)
+    out["saturated"] = sat
+    out["t_image_map"] = time.perf_counter() - t0
+    return out
+
+
+def _ugv_disc_px(pose: StartPose | None, transform: PixelWorldTransform, radius_m: float, shape: tuple[int, int]
+                 ) -> np.ndarray:
+    mask = np.zeros(shape, np.uint8)
+    if pose is not None:
+        r_px = radius_m * transform.fx / max(float(transform.depth_of_world(
+            np.array([[pose.x_m, pose.y_m, pose.ground_z_m]]))[0]), 1e-6)
+        cv2.circle(mask, (int(round(pose.centre_px[0])), int(round(pose.centre_px[1]))),
+                   int(math.ceil(r_px)), 1, -1)
+    return mask.astype(bool)
+
+
+def _goal_disc_px(goal: GoalDetection | None, shape: tuple[int, int], scale: float) -> np.ndarray:
+    mask = np.zeros(shape, np.uint8)
+    if goal is not None:
+        cv2.circle(mask, (int(round(goal.centre_px[0])), int(round(goal.centre_px[1]))),
+                   int(math.ceil(goal.radius_px * scale)), 1, -1)
+    return mask.astype(bool)
+
+
+def _to_world_px(pts_px: np.ndarray, disparity: np.ndarray, transform: PixelWorldTransform,
+                 plane: tuple[float, float, float]) -> np.ndarray:
+    """World xy of pixels: by the (5x5 median-filtered) disparity where valid, else on the ground plane."""
+    if len(pts_px) == 0:
+        return _EMPTY2.copy()
+    h, w = disparity.shape
+    iu = np.clip(np.rint(pts_px[:, 0]).astype(int), 0, w - 1)
+    iv = np.clip(np.rint(pts_px[:, 1]).astype(int), 0, h - 1)
+    d = disparity[iv, iu].astype(np.float64)
+    out = transform.pixel_to_plane(pts_px, plane)[:, :2]
+    ok = np.isfinite(d) & (d > 0)
+    if ok.any():
+        out[ok] = transform.pixel_to_world(pts_px[ok], transform.depth_from_disparity(d[ok]))[:, :2]
+    return out
+
+
+def _relevel_scale(transform: PixelWorldTransform, plane: GroundPlane, shape: tuple[int, int],
+                   roi: tuple[int, int, int, int], step: int = 16) -> np.ndarray:
+    """Per-pixel factor d(Z=0) / d(fitted plane) along each ray (smooth: computed on a coarse grid)."""
+    v0, v1, u0, u1 = roi
+    us = np.arange(u0, u1 + step, step, dtype=np.float64)
+    vs = np.arange(v0, v1 + step, step, dtype=np.float64)
+    gu, gv = np.meshgrid(us, vs)
+    uv = np.stack([gu.ravel(), gv.ravel()], axis=1)
+    z_ground = transform.depth_of_world(transform.pixel_to_plane(uv, 0.0))
+    z_plane = transform.depth_of_world(transform.pixel_to_plane(uv, plane.coefficients))
+    ratio = (z_plane / z_ground).reshape(gu.shape)  # d0 / dp = zp / z0
+    ratio = np.where(np.isfinite(ratio), ratio, 1.0).astype(np.float32)
+    full = np.ones(shape, np.float32)
+    full[v0:v1, u0:u1] = cv2.resize(ratio, (len(us) * step, len(vs) * step),
+                                    interpolation=cv2.INTER_LINEAR)[: v1 - v0, : u1 - u0]
+    return full
+
+
+# --- perceive ---------------------------------------------------------------------------------------
+def perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any],
+             config: PerceptionConfig | None = None) -> SceneModel:
+    """Perceive a scene from a rectified stereo pair (RGB uint8, same size) and its calibration.
+
+    Raises ``ValueError`` for bad inputs; everything perception could not find is reported in the
+    returned model (``status``, ``start_error``, ``goal_error``, ``reliability.flags``).
+    """
+    cfg = config if config is not None else PerceptionConfig()
+    if not isinstance(cfg, PerceptionConfig):
+        raise ValueError(f"config must be a PerceptionConfig, got {type(cfg).__name__}")
+    timings: dict[str, float] = {}
+    status: dict[str, str] = {}
+    t_all = time.perf_counter()
+
+    def tick(name: str, t0: float) -> float:
+        now = time.perf_counter()
+        timings[name] = timings.get(name, 0.0) + (now - t0)
+        return now
+
+    t = time.perf_counter()
+    left, right, cal = _check_pair(left, right, calibration)
+    shape = left.shape[:2]
+    gray_l = cv2.cvtColor(left, cv2.COLOR_RGB2GRAY)
+    gray_r = cv2.cvtColor(right, cv2.COLOR_RGB2GRAY)
+    hsv = cv2.cvtColor(left, cv2.COLOR_RGB2HSV_FULL)
+    height_source = "calibration"
+    cam_h = cal.camera_height_m
+    if cam_h is None and cal.left_pose is not None:
+        cam_h = float(cal.left_pose[2, 3])
+    if cam_h is None:
+        height_source = "estimated"
+    transform = PixelWorldTransform.from_calibration(cal, cam_h if cam_h is not None else 1.0)
+    sp = cfg.stereo
+    if cam_h is not None:
+        ground_depth = float(transform.depth_of_world(transform.pixel_to_plane(
+            np.array([[transform.cx, transform.cy]]), 0.0))[0])
+        drange = _disparity_range(cfg, cal, transform, ground_depth)
+    else:
+        drange = _disparity_range(cfg, cal, transform, None)
+    t = tick("setup", t)
+
+    # the arena's window in the image (all of it when the camera height is unknown)
+    if cam_h is not None:
+        grid = _arena_grid(cfg, transform, shape)
+        # the arena's outline lies on the ground: its image at Z = 0 plus the matching windows
+        bbox = _arena_bbox_px(grid, transform, 0.0, shape)
+    else:
+        grid = None
+        bbox = None
+    pad = max(sp.subpixel_window_px) + sp.block_size_px
+    roi5 = arena_roi(bbox, shape, drange, pad)
+    roi4 = (roi5[0], roi5[1], roi5[3], roi5[4])
+    v0, v1, u0, u1 = roi4
+    sigma_n = noise_sigma(gray_l[v0:v1, u0:u1])
+    t = tick("setup", t)
+
+    # the monocular stages need the ground's depth: with an unknown camera height they wait for stereo
+    pool = ThreadPoolExecutor(max_workers=1) if (cfg.parallel and cam_h is not None) else None
+    mono_future = pool.submit(_monocular, left, gray_l, hsv, transform, cfg, roi4) if pool else None
+
+    # epipolar check and correction ---------------------------------------------------------------------
+    epi = None
+    if sp.epipolar_check:
+        d_mid = 0.5 * (drange.min_disparity + drange.max_disparity)
+        epi = epipolar.measure(gray_l, gray_r, d_mid, roi4, search_px=0.5 * drange.num_disparities)
+        if (sp.epipolar_correction and math.isfinite(epi.median_abs_dv_px)
+                and epi.median_abs_dv_px > 0.5 * cfg.max_epipolar_error_px):
+            right = epipolar.correct_right(right, epi.model)
+            gray_r = cv2.cvtColor(right, cv2.COLOR_RGB2GRAY)
+            epi = epipolar.EpipolarCheck(epi.tracks, epi.median_abs_dv_px, epi.model, True)
+        t = tick("epipolar", t)
+
+    # disparity ----------------------------------------------------------------------------------------
+    raw = sgbm_disparity(gray_l, gray_r, drange, sp, roi5)
+    t = tick("sgbm", t)
+    seg = None
+    band = None
+    if sp.textureless_segments:
+        tol = max(2.0, 1.5 * sigma_n) if sigma_n > 1.5 else 2.0
+        seg = segment_disparity(left, right, float(drange.min_disparity), float(drange.max_disparity), tol,
+                                sp.min_segment_area_px, roi4, sigma_n)
+        d_ground = transform.fx * transform.baseline_m / max(cam_h, 1e-6) if cam_h is not None else \
+            0.5 * (drange.min_disparity + drange.max_disparity)
+        # untrusted for area matching: the band around matched segments, every pixel of a large flat
+        # region (its disparity is its neighbours', e.g. a uniform background around the arena), and
+        # a rim of flat_band_px around such a region, where the region's pixel-quantised outline
+        # dominates the matching windows
+        hw = max(sp.subpixel_window_px) // 2
+        flat_band = cv2.dilate((seg.flat & ~np.isfinite(seg.disparity_px)).astype(np.uint8),
+                               np.ones((2 * sp.flat_band_px + 1, 2 * sp.flat_band_px + 1), np.uint8)) > 0
+        band = untrusted_band(seg, d_ground, hw) | flat_band
+    t = tick("segments", t)
+    min_texture = sp.min_texture + 0.5 * sigma_n * sigma_n
+    if sp.subpixel:
+        ref = refine_disparity(gray_l, gray_r, raw, sp.subpixel_window_px, min_texture, sp.subpixel_smoothing_px,
+                               roi4, 1.0 if sp.downscale == 1 else 1.5, sp.subpixel_iterations)
+        disp, med_res = ref.disparity_px, ref.median_residual_px
+    else:
+        disp, med_res = raw, float("nan")
+    t = tick("subpixel", t)
+
+    valid_px = np.isfinite(disp)
+    if cam_h is None:
+        vals = disp[valid_px]
+        if vals.size < 100:
+            cam_h = 1.0
+        else:
+            cam_h = float(transform.fx * transform.baseline_m / np.median(vals))
+        transform = PixelWorldTransform.from_calibration(cal, cam_h)
+        grid = _arena_grid(cfg, transform, shape)
+    assert grid is not None
+    arena_px = _arena_pixel_mask(grid, transform, shape, 0.0)
+    n_arena = max(int(arena_px.sum()), 1)
+    combined = disp.copy()
+    if seg is not None and band is not None:
+        has_seg = np.isfinite(seg.disparity_px)
+        combined = np.where(has_seg, seg.disparity_px, np.where(band, np.float32(np.nan), disp)).astype(np.float32)
+
+    valid_fraction = float((np.isfinite(combined) & arena_px).sum()) / n_arena
+
+    # height map, ground plane, traversability ---------------------------------------------------------
+    # only pixels that show the arena count (off it, e.g. a uniform background, matches are noise)
+    outside = ~arena_px if band is None else (band | ~arena_px)
+    seg_disp = None if seg is None else seg.disparity_px
+    seg_top = None if seg is None else seg.top_disparity_px
+    hm = build_height_map(grid, transform, disp, seg_disp, seg_top, roi4, cfg.maps.max_fill_radius_m, outside,
+                          cfg.maps.decimate_px)
+    xs, ys = grid.centres_m()
+    plane: GroundPlane | None = None
+    if hm.measured.sum() >= 10:
+        plane = fit_ground_plane(xs[hm.measured], ys[hm.measured], hm.height_m[hm.measured])
+    relevelled: tuple[float, float] | None = None
+    if (plane is not None and height_source == "calibration" and cfg.maps.relevel_ground
+            and (abs(plane.height_at(*cfg.arena_center_m)) > max(cfg.ugv.climbable_step_m, 3.0 * plane.sigma_m)
+                 or plane.tilt_deg > 0.5)):
+        # the calibration's baseline, camera height or attitude is not the one of the images: the
+        # dominant plane must be the ground at Z = 0 (docs/CONVENTIONS.md), so every disparity is
+        # rescaled by (disparity of Z = 0) / (disparity of the fitted plane) along its ray
+        scale = _relevel_scale(transform, plane, shape, roi4)
+        disp = (disp * scale).astype(np.float32)
+        combined = (combined * scale).astype(np.float32)
+        if seg is not None:
+            seg_disp = (seg.disparity_px * scale).astype(np.float32)
+            seg_top = (seg.top_disparity_px * scale).astype(np.float32)
+        before = (float(plane.height_at(*cfg.arena_center_m)), plane.tilt_deg)
+        hm = build_height_map(grid, transform, disp, seg_disp, seg_top, roi4, cfg.maps.max_fill_radius_m,
+                              outside, cfg.maps.decimate_px)
+        plane = fit_ground_plane(xs[hm.measured], ys[hm.measured], hm.height_m[hm.measured]) \
+            if hm.measured.sum() >= 10 else None
+        relevelled = before
+    t = tick("heightmap", t)
+    stereo_ok = valid_fraction >= cfg.min_valid_fraction and plane is not None
+    status["stereo"] = "ok" if stereo_ok else (
+        f"insufficient_disparity: {valid_fraction:.0%} of the arena's pixels have a valid disparity "
+        f"(need {cfg.min_valid_fraction:.0%})")
+    plane_coef = plane.coefficients if plane is not None else (0.0, 0.0, 0.0)
+    tmap: TraversabilityMap | None = None
+    ground_px_m = transform.ground_scale_m_per_px(plane_coef[0])
+    rim_reach = cfg.maps.rim_reach_windows * sp.subpixel_window_px[0] * ground_px_m
+    if plane is not None:
+        rel = hm.height_m - plane.height_at(xs, ys).astype(np.float32)
+        inliers = hm.measured & (np.abs(rel) < 4.685 * max(plane.sigma_m, 1e-4))
+        u = cfg.ugv
+        min_area = cfg.maps.min_obstacle_area_m2
+        if min_area is None:
+            win_m = sp.subpixel_window_px[0] * ground_px_m
+            min_area = win_m * win_m
+        tmap = traversability(rel, hm.known, inliers, hm.measured, grid.cell_size_m, u.climbable_slope_deg,
+                              u.climbable_step_m, cfg.maps.noise_k, cfg.maps.roughness_window_m,
+                              min_area, cfg.maps.unknown_is_obstacle, rim_reach, cfg.maps.elevation_filter)
+        obstacles = tmap.obstacle.copy()
+    else:
+        obstacles = np.ones(grid.shape, bool)  # nothing known: nothing is safe
+    t = tick("traversability", t)
+
+    # the monocular half -----------------------------------------------------------------------------
+    if mono_future is not None:
+        mono = mono_future.result()
+        assert pool is not None
+        pool.shutdown(wait=True)
+    else:
+        mono = _monocular(left, gray_l, hsv, transform, cfg, roi4)
+    for k in ("marker", "goal", "features_image", "image_map"):
+        timings[k] = timings.get(k, 0.0) + mono[f"t_{k}"]
+    t = time.perf_counter()
+
+    u = cfg.ugv
+    marker: MarkerDetection | None = mono["marker"]
+    start: StartPose | None = None
+    start_error: str | None = None
+    if marker is None:
+        start_error = mono["marker_reason"]
+    else:
+        try:
+            start = start_pose(marker, transform, u.marker_height_m, plane_coef)
+            bad = check_size(start, u.marker_side_m)
+            if bad:
+                start, start_error = None, bad
+        except ValueError as err:
+            start, start_error = None, str(err)
+    status["start"] = "ok" if start is not None else f"not_found: {start_error}"
+    goal: GoalDetection | None = mono["goal"]
+    goal_error: str | None = None if goal is not None else mono["goal_reason"]
+    if goal is not None:
+        goal = goal_in_world(goal, transform, plane_coef, cfg.goal.height_m)
+    status["goal"] = "ok" if goal is not None else f"not_found: {goal_error}"
+
+    # clear the UGV's body and the goal disc: they are not obstacles
+    clear_r = u.footprint_radius_m + rim_reach
+    if start is not None:
+        obstacles &= ~grid.disc_mask((start.x_m, start.y_m), clear_r)
+    if goal is not None:
+        obstacles &= ~grid.disc_mask((goal.x_m, goal.y_m), goal.radius_m + rim_reach)
+    t = tick("pose", t)
+
+    # the single-image map: saturated pixels minus the goal and the UGV, depth-blind onto Z = 0
+    sat = mono["saturated"] & ~_goal_disc_px(goal, shape, 1.2) & ~_ugv_disc_px(start, transform,
+                                                                               u.footprint_radius_m, shape)
+    image_occ = occupancy_grid(sat, transform, grid, 0.0)
+    t = tick("image_map", t)
+
+    # features ------------------------------------------------------------------------------------------
+    f = cfg.features
+    span = sp.display_span_px if sp.display_span_px is not None else float(drange.num_disparities)
+    d_lo = float(drange.min_disparity)
+    dvalid = np.isfinite(combined)
+    dsmooth = np.zeros(shape, np.uint8)
+    dsmooth[v0:v1, u0:u1] = cv2.medianBlur(corners_mod.disparity_image(combined[v0:v1, u0:u1], d_lo, span), 5)
+    # features inside the arena only, away from its outline (the edge of the survey, not an obstacle)
+    margin = 2 * max(sp.subpixel_window_px)
+    interior = cv2.erode(arena_px.astype(np.uint8), np.ones((2 * margin + 1, 2 * margin + 1), np.uint8)) > 0
+    disp_mask = interior
+    disp_corners = corners_mod.fast_corners(dsmooth, f.fast_threshold_disparity, f.max_corners,
+                                            disp_mask & dvalid)
+    img_corners = mono["image_corners"]
+    refs: list[float] = []
+    not_here = _goal_disc_px(goal, shape, 1.2) | _ugv_disc_px(start, transform, u.footprint_radius_m, shape)
+    not_here |= ~interior
+    dvalid_s = np.zeros(shape, bool)
+    dvalid_s[v0:v1, u0:u1] = cv2.medianBlur(dvalid[v0:v1, u0:u1].astype(np.uint8) * 255, 5) > 0
+    if start is not None:
+        # the start's level is the ground beside the UGV (its own top stands 0.16 m higher)
+        ring = _ugv_disc_px(start, transform, u.footprint_radius_m + 3 * grid.cell_size_m, shape) & ~not_here
+        vals = dsmooth[ring & dvalid_s]
+        if vals.size:
+            refs.append(float(np.median(vals)))
+    if goal is not None:
+        val = corners_mod.values_at(dsmooth, dvalid_s, np.array([goal.centre_px]))[0]
+        if math.isfinite(val):
+            refs.append(val)
+    if not refs:  # neither start nor goal: the ground plane's own level is the reference
+        d_gp = transform.fx * transform.baseline_m / max(cam_h - plane_coef[0], 1e-6)
+        refs.append(float(np.clip((d_gp - d_lo) * 255.0 / span, 0, 255)))
+    step_m = tmap.step_threshold_m if tmap is not None else u.climbable_step_m
+    z_ground = max(cam_h - plane_coef[0], 1e-6)
+    tol_levels = (transform.fx * transform.baseline_m * step_m / (z_ground * (z_ground - step_m))) * 255.0 / span
+    img_vals = corners_mod.values_at(dsmooth, dvalid_s, img_corners)
+    dsp_vals = corners_mod.values_at(dsmooth, dvalid_s, disp_corners)
+    img_kept = corners_mod.eliminate(img_vals, refs, tol_levels)
+    dsp_kept = corners_mod.eliminate(dsp_vals, refs, tol_levels)
+    for pts, kept in ((img_corners, img_kept), (disp_corners, dsp_kept)):
+        if len(pts):
+            iu = np.clip(np.rint(pts[:, 0]).astype(int), 0, shape[1] - 1)
+            iv = np.clip(np.rint(pts[:, 1]).astype(int), 0, shape[0] - 1)
+            kept &= ~not_here[iv, iu]
+    cand_px = np.vstack([img_corners[img_kept], disp_corners[dsp_kept]]) if (len(img_corners) or len(disp_corners)) \
+        else _EMPTY2.copy()
+    cand_src = ("image",) * int(img_kept.sum()) + ("disparity",) * int(dsp_kept.sum())
+    cand_m = transform.pixel_to_plane(cand_px, plane_coef)[:, :2] if len(cand_px) else _EMPTY2.copy()
+    t = tick("features_corners", t)
+
+    width_px = u.width_m / ground_px_m
+    length_px = u.length_m / ground_px_m
+    disp_edges = np.zeros(shape, bool)
+    disp_edges[v0:v1, u0:u1] = canny_edges(dsmooth[v0:v1, u0:u1], None, 0.0, f.canny_low, f.canny_high)
+    disp_edges &= interior
+    origin = np.array([u0, v0], dtype=np.float64)
+    allowed = ~not_here[v0:v1, u0:u1]
+    seg_img = lines.hough_segments(mono["edges"][v0:v1, u0:u1] & allowed, f.hough_threshold, width_px, width_px,
+                                   f.max_segment_length_factor * length_px, f.max_segments) + origin
+    seg_dsp = lines.hough_segments(disp_edges[v0:v1, u0:u1] & allowed, f.hough_threshold, width_px, width_px,
+                                   f.max_segment_length_factor * length_px, f.max_segments) + origin
+    all_segs = np.concatenate([seg_img, seg_dsp], axis=0) if len(seg_img) + len(seg_dsp) else np.zeros((0, 2, 2))
+    seg_src_all = ("image",) * len(seg_img) + ("disparity",) * len(seg_dsp)
+    merged, nodes, keep = lines.merge_endpoints(all_segs, 0.5 * width_px)
+    if len(merged):
+        ends_m = _to_world_px(merged.reshape(-1, 2), combined, transform, plane_coef).reshape(-1, 2, 2)
+        kept_src = tuple(s for s, k in zip(seg_src_all, keep, strict=True) if k)
+        nodes_m = _to_world_px(nodes, combined, transform, plane_coef)
+    else:
+        ends_m = np.zeros((0, 2, 2))
+        kept_src = ()
+        nodes_m = _EMPTY2.copy()
+    features = SceneFeatures(mono["edges"], img_corners, img_kept, disp_corners, dsp_kept, cand_px, cand_m,
+                             cand_src, merged, ends_m, kept_src, nodes, nodes_m, tuple(refs), float(tol_levels))
+    t = tick("features_lines", t)
+
+    # reliability -------------------------------------------------------------------------------------
+    flags: list[str] = []
+    if valid_fraction < cfg.min_valid_fraction:
+        flags.append("low_valid_disparity")
+    if math.isfinite(med_res) and med_res > cfg.max_residual_ratio:
+        flags.append("high_matching_residual")
+    if epi is not None and math.isfinite(epi.median_abs_dv_px) and epi.median_abs_dv_px > cfg.max_epipolar_error_px:
+        flags.append("epipolar_misaligned" + ("_corrected" if epi.corrected else ""))
+    offset = float(plane.height_at(*cfg.arena_center_m)) if plane is not None else float("nan")
+    tilt = plane.tilt_deg if plane is not None else float("nan")
+    step_tol = max(u.climbable_step_m, 3.0 * (plane.sigma_m if plane is not None else 0.0))
+    if relevelled is not None:
+        # the calibration disagreed with the images (flat ground found at Z = relevelled[0]): heights
+        # are re-levelled to the ground; positions carry that calibration's scale error
+        flags.append("ground_plane_offset_corrected")
+    elif plane is not None and height_source == "calibration" and abs(offset) > step_tol:
+        flags.append("ground_plane_offset")  # baseline or camera height not as calibrated
+    if plane is not None and tilt > 0.5 * u.climbable_slope_deg:
+        flags.append("ground_plane_tilted")
+    if tmap is not None and math.isfinite(tmap.noise_m) and tmap.noise_m * cfg.maps.noise_k > 2.0 * u.climbable_step_m:
+        flags.append("height_noise_above_capability")
+    if height_source == "estimated":
+        flags.append("camera_height_estimated")
+    if not stereo_ok:
+        flags.append("stereo_failed")
+    if relevelled is not None:
+        offset, tilt = relevelled
+    reliability = Reliability(valid_fraction, med_res, sigma_n, epi, offset, tilt,
+                              tmap.noise_m if tmap is not None else float("nan"), height_source, tuple(flags))
+    status["reliability"] = "ok" if not flags else "unreliable: " + ", ".join(flags)
+    # depth of the final disparity (after any re-levelling), float32, inside the matched window
+    depth = np.full(shape, np.nan, np.float32)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        depth[v0:v1, u0:u1] = np.float32(transform.fx * transform.baseline_m) / combined[v0:v1, u0:u1]
+    timings["total"] = time.perf_counter() - t_all
+
+    return SceneModel(grid, hm.height_m, hm.measured, hm.silhouette, hm.filled, obstacles, tmap, image_occ,
+                      features, start, start_error, goal, goal_error, plane, transform, combined, depth, drange,
+                      reliability, status, timings, cfg)
+
+
+def detect_start(image: np.ndarray, calibration: Mapping[str, Any], config: PerceptionConfig | None = None,
+                 ground: tuple[float, float, float] | float = 0.0) -> StartPose | None:
+    """The UGV's pose from one image (e.g. a tracking window whose K is shifted), or None.
+
+    Monocular: the marker plane is taken ``marker_height_m`` above ``ground`` (Z = 0 by default).
+    """
+    cfg = config if config is not None else PerceptionConfig()
+    img = check_image("tracking", image)
+    cal = StereoCalibration.from_dict(calibration)
+    cam_h = cal.camera_height_m if cal.camera_height_m is not None else (
+        float(cal.left_pose[2, 3]) if cal.left_pose is not None else None)
+    if cam_h is None:
+        raise ValueError("detect_start needs camera_height_m or left_pose in the calibration")
+    transform = PixelWorldTransform.from_calibration(cal, cam_h)
+    u = cfg.ugv
+    pose, _ = find_start(img, transform, u.marker_id, u.marker_dictionary, u.marker_side_m, u.marker_height_m,
+                         ground, True, u.marker_margin_m)
+    return pose
+
+
+def find_start_or_reason(image: np.ndarray, calibration: Mapping[str, Any], config: PerceptionConfig | None = None
+                         ) -> tuple[StartPose | None, str]:
+    """Like :func:`detect_start`, with the reason when the marker is not found."""
+    cfg = config if config is not None else PerceptionConfig()
+    img = check_image("image", image)
+    cal = StereoCalibration.from_dict(calibration)
+    cam_h = cal.camera_height_m if cal.camera_height_m is not None else (
+        float(cal.left_pose[2, 3]) if cal.left_pose is not None else 1.0)
+    transform = PixelWorldTransform.from_calibration(cal, cam_h)
+    u = cfg.ugv
+    return find_start(img, transform, u.marker_id, u.marker_dictionary, u.marker_side_m, u.marker_height_m,
+                      0.0, True, u.marker_margin_m)
+

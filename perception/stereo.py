@@ -1,0 +1,140 @@
+"""Dense disparity by semi-global matching.
+
+Reference: H. Hirschmuller, "Stereo Processing by Semiglobal Matching and Mutual Information",
+IEEE TPAMI 30(2), 2008 -- as implemented by OpenCV's ``StereoSGBM`` (Birchfield-Tomasi pixel
+cost over a block, path-wise smoothness penalties P1/P2 aggregated over 3, 5 or 8 directions,
+uniqueness check, and the internal left-right consistency check ``disp12MaxDiff``).
+
+This module only chooses the search range and the region of interest and calls the matcher; the
+sub-pixel refinement lives in :mod:`perception.subpixel`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from types import MappingProxyType
+
+import cv2
+import numpy as np
+
+from perception.config import StereoParams
+
+_MODES = MappingProxyType({"sgbm": cv2.STEREO_SGBM_MODE_SGBM, "sgbm_3way": cv2.STEREO_SGBM_MODE_SGBM_3WAY,
+                           "hh": cv2.STEREO_SGBM_MODE_HH, "hh4": cv2.STEREO_SGBM_MODE_HH4})
+
+
+@dataclass(frozen=True)
+class DisparityRange:
+    """SGBM search range: disparities min_disparity .. min_disparity + num_disparities - 1 [px]."""
+
+    min_disparity: int
+    num_disparities: int
+    source: str  # "config", "calibration" or "derived"
+
+    @property
+    def max_disparity(self) -> int:
+        return self.min_disparity + self.num_disparities - 1
+
+
+def derive_range(focal_baseline: float, ground_depth_m: float, max_relief_m: float,
+                 margin_fraction: float = 0.1) -> DisparityRange:
+    """The range that covers surfaces within +-max_relief_m of a ground at ``ground_depth_m``.
+
+    ``margin_fraction`` widens it by that fraction of the ground disparity on both sides, so a
+    baseline or camera-height error of that size still finds the ground (and is then flagged).
+    """
+    d_ground = focal_baseline / ground_depth_m
+    near = max(ground_depth_m - max_relief_m, 0.05 * ground_depth_m)
+    d_lo = focal_baseline / (ground_depth_m + max_relief_m) - margin_fraction * d_ground
+    d_hi = focal_baseline / near + margin_fraction * d_ground
+    lo = max(int(math.floor(d_lo)), 0)
+    num = int(math.ceil((d_hi - lo + 1) / 16.0)) * 16
+    return DisparityRange(lo, max(num, 16), "derived")
+
+
+def arena_roi(bbox_uv: tuple[float, float, float, float] | None, image_shape: tuple[int, int],
+              rng: DisparityRange, pad_px: int) -> tuple[int, int, int, int, int]:
+    """Crop rows/cols for SGBM: (v0, v1, u0_crop, u0_roi, u1) in pixels.
+
+    ``u0_crop`` extends the crop to the left by the largest disparity, so every ROI column can find
+    its match inside the crop.
+    """
+    h, w = image_shape
+    if bbox_uv is None:
+        u0, v0, u1, v1 = 0, 0, w, h
+    else:
+        u0 = max(int(math.floor(bbox_uv[0])) - pad_px, 0)
+        v0 = max(int(math.floor(bbox_uv[1])) - pad_px, 0)
+        u1 = min(int(math.ceil(bbox_uv[2])) + pad_px + 1, w)
+        v1 = min(int(math.ceil(bbox_uv[3])) + pad_px + 1, h)
+    u0_crop = max(u0 - (rng.min_disparity + rng.num_disparities), 0)
+    return v0, v1, u0_crop, u0, u1
+
+
+def sgbm_disparity(left_gray: np.ndarray, right_gray: np.ndarray, rng: DisparityRange, params: StereoParams,
+                   roi: tuple[int, int, int, int, int] | None = None) -> np.ndarray:
+    """Float32 disparity [px] of the left image, NaN where SGBM found none (full image size).
+
+    ``roi`` = (v0, v1, u0_crop, u0, u1) from :func:`arena_roi`: only that window is matched; pixels
+    outside it are NaN. With ``params.downscale`` = 2 the pair is matched at half resolution
+    (area-averaged) and the disparity brought back to full resolution (values doubled), for the
+    sub-pixel step to finish at full resolution.
+    """
+    if params.downscale > 1:
+        return _sgbm_downscaled(left_gray, right_gray, rng, params, roi)
+    h, w = left_gray.shape
+    if roi is None:
+        roi = (0, h, 0, 0, w)
+    v0, v1, uc, u0, u1 = roi
+    if v1 - v0 < params.block_size_px or u1 - uc < rng.num_disparities + params.block_size_px:
+        return np.full((h, w), np.nan, np.float32)
+    bs = params.block_size_px
+    matcher = cv2.StereoSGBM_create(
+        minDisparity=rng.min_disparity, numDisparities=rng.num_disparities, blockSize=bs,
+        P1=params.p1_per_px * bs * bs, P2=params.p2_per_px * bs * bs,
+        disp12MaxDiff=params.disp12_max_diff_px, uniquenessRatio=params.uniqueness_ratio,
+        speckleWindowSize=0, speckleRange=0, preFilterCap=63, mode=_MODES[params.mode],
+    )
+    lc = np.ascontiguousarray(left_gray[v0:v1, uc:u1])
+    rc = np.ascontiguousarray(right_gray[v0:v1, uc:u1])
+    raw = matcher.compute(lc, rc)
+    disp = raw.astype(np.float32) * (1.0 / 16.0)
+    disp[raw < rng.min_disparity * 16] = np.nan
+    out = np.full((h, w), np.nan, np.float32)
+    out[v0:v1, u0:u1] = disp[:, u0 - uc:]
+    return out
+
+
+def _sgbm_downscaled(left_gray: np.ndarray, right_gray: np.ndarray, rng: DisparityRange, params: StereoParams,
+                     roi: tuple[int, int, int, int, int] | None) -> np.ndarray:
+    h, w = left_gray.shape
+    f = int(params.downscale)
+    if roi is None:
+        roi = (0, h, 0, 0, w)
+    v0, v1, uc, u0, u1 = roi
+    # crop on multiples of f so the coarse grid lines up with the fine one
+    v0, uc = (v0 // f) * f, (uc // f) * f
+    v1 = v0 + ((v1 - v0) // f) * f
+    u1c = uc + ((u1 - uc) // f) * f
+    lc = cv2.resize(left_gray[v0:v1, uc:u1c], None, fx=1.0 / f, fy=1.0 / f, interpolation=cv2.INTER_AREA)
+    rc = cv2.resize(right_gray[v0:v1, uc:u1c], None, fx=1.0 / f, fy=1.0 / f, interpolation=cv2.INTER_AREA)
+    lo = int(math.floor(rng.min_disparity / f))
+    num = max(16, int(math.ceil((rng.max_disparity / f - lo + 1) / 16.0)) * 16)
+    coarse = DisparityRange(lo, num, rng.source)
+    small = sgbm_disparity(lc, rc, coarse, _full_res(params), None)
+    # back to full resolution: a coarse pixel i covers fine pixels f*i .. f*i + f-1 (centre f*i + (f-1)/2)
+    big = cv2.resize(np.nan_to_num(small, nan=-1.0), (u1c - uc, v1 - v0), interpolation=cv2.INTER_LINEAR)
+    near = cv2.resize(np.isfinite(small).astype(np.uint8), (u1c - uc, v1 - v0), interpolation=cv2.INTER_NEAREST)
+    big = np.where((near > 0) & (big > 0), big * f, np.nan).astype(np.float32)
+    # a bilinear blend across an invalid neighbour is invalid too
+    bad = cv2.resize((~np.isfinite(small)).astype(np.float32), (u1c - uc, v1 - v0), interpolation=cv2.INTER_LINEAR)
+    big[bad > 0] = np.nan
+    out = np.full((h, w), np.nan, np.float32)
+    a = max(u0, uc)
+    out[v0:v1, a:u1c] = big[:, a - uc:]
+    return out
+
+
+def _full_res(params: StereoParams) -> StereoParams:
+    return replace(params, downscale=1)

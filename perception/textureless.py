@@ -1,0 +1,191 @@
+"""Disparity of untextured regions from their silhouettes, scanline by scanline.
+
+Area matching has nothing to match inside a uniformly coloured region (a box lit flat, a painted
+disc): SGBM smears its neighbours' disparities into it and the sub-pixel step rejects it for lack
+of texture. What both views do see is the region's *outline*. Following the interval matching of
+Y. Ohta and T. Kanade, "Stereo by Intra- and Inter-Scanline Search Using Dynamic Programming",
+IEEE TPAMI 7(2), 1985 -- where the matching primitives are the intervals between edges on
+corresponding scanlines -- each untextured segment of the left image is paired with its segment
+in the right image, and on every scanline the segment's left end and right end are matched
+separately: d_a = a_L - a_R, d_b = b_L - b_R.
+
+Each end carries the disparity of the surface that forms that end of the silhouette: for a box,
+the top edge on the side facing away from the camera's nadir and the ground contact on the side
+facing it. Pixels between the ends get the disparity interpolated along the scanline, which maps
+the silhouette onto the box's footprint in the world (near face at the ground, far edge at the
+top); the segment's top height is the largest end disparity (robust median over scanlines).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Segment:
+    label: int
+    area_px: int
+    bbox_px: tuple[int, int, int, int]  # u0, v0, u1, v1 (inclusive)
+    top_disparity_px: float
+    rows_matched: int
+
+
+@dataclass(frozen=True)
+class SegmentDisparity:
+    disparity_px: np.ndarray  # float32, NaN outside matched segments: silhouette-interpolated disparity
+    top_disparity_px: np.ndarray  # float32, NaN outside: the segment's top (largest) disparity
+    labels: np.ndarray  # int32 left-image labels of matched segments (0 = none)
+    segments: tuple[Segment, ...]
+    flat: np.ndarray  # bool: every untextured pixel of a large flat region, matched or not
+
+
+def flat_mask(rgb: np.ndarray, tolerance: float) -> np.ndarray:
+    """Pixels whose 3x3 neighbourhood varies by at most ``tolerance`` grey levels in every channel."""
+    grad = cv2.morphologyEx(np.ascontiguousarray(rgb), cv2.MORPH_GRADIENT, np.ones((3, 3), np.uint8))
+    if grad.ndim == 3:
+        c0, c1, c2 = cv2.split(grad)
+        grad = cv2.max(cv2.max(c0, c1), c2)
+    return grad <= tolerance
+
+
+def _row_ends(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """For each row: has-any, first and last True column."""
+    any_ = mask.any(axis=1)
+    first = np.argmax(mask, axis=1)
+    last = mask.shape[1] - 1 - np.argmax(mask[:, ::-1], axis=1)
+    return any_, first, last
+
+
+def segment_disparity(left_rgb: np.ndarray, right_rgb: np.ndarray, d_min: float, d_max: float,
+                      tolerance: float, min_area_px: int, roi: tuple[int, int, int, int] | None = None,
+                      noise_grey: float = 0.0) -> SegmentDisparity:
+    """Silhouette disparities of the untextured segments of the left image (see the module doc).
+
+    ``d_min``/``d_max`` bound plausible disparities; ``roi`` = (v0, v1, u0, u1) is the region of
+    interest; segments touching its border (e.g. the sky-like background around the arena) are
+    skipped, as are segments below ``min_area_px`` or without a partner in the right image.
+    With image noise (``noise_grey`` > 1.5 grey levels) flatness is tested on a 5x5 median of the
+    images, and a segment must vary inside by no more than 2 x the noise (noise alone, no texture).
+    """
+    raw_left = left_rgb
+    if noise_grey > 1.5:
+        left_rgb = cv2.medianBlur(np.ascontiguousarray(left_rgb), 5)
+        right_rgb = cv2.medianBlur(np.ascontiguousarray(right_rgb), 5)
+    h, w = left_rgb.shape[:2]
+    v0, v1, u0, u1 = roi if roi is not None else (0, h, 0, w)
+    disp = np.full((h, w), np.nan, np.float32)
+    top = np.full((h, w), np.nan, np.float32)
+    labels_out = np.zeros((h, w), np.int32)
+    flat_out = np.zeros((h, w), bool)
+    if v1 - v0 < 3 or u1 - u0 < 3:
+        return SegmentDisparity(disp, top, labels_out, (), flat_out)
+    fl = flat_mask(left_rgb[v0:v1, u0:u1], tolerance)
+    n_l, lab_l, stats_l, _ = cv2.connectedComponentsWithStats(fl.astype(np.uint8), connectivity=8)
+    rows_c, cols_c = fl.shape
+    d_mid = 0.5 * (d_min + d_max)
+    segments: list[Segment] = []
+    x_, y_, bw_, bh_, area_ = (stats_l[:, i] for i in range(5))
+    big = area_ >= min_area_px
+    big[0] = False
+    # one pixel wider: the 3x3 flatness test misses a flat region's own rim
+    flat_out[v0:v1, u0:u1] = cv2.dilate(big[lab_l].astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
+    cand = np.flatnonzero((area_ >= min_area_px) & (x_ > 0) & (y_ > 0) & (x_ + bw_ < cols_c) & (y_ + bh_ < rows_c))
+    for k in cand[cand > 0]:
+        x, y, bw, bh, area = (int(v) for v in stats_l[k])
+        sub_l = lab_l[y:y + bh, x:x + bw] == k
+        if noise_grey > 1.5:
+            inner = raw_left[v0 + y:v0 + y + bh, u0 + x:u0 + x + bw][sub_l].astype(np.float32)
+            if float(inner.std(axis=0).max()) > 2.0 * noise_grey:
+                continue  # smooth texture, not a flat surface
+        # the right image's window where the partner can be: the segment shifted by the disparity
+        # range (plus a 2-px rim for the flatness test), searched on its own
+        ur0 = max(x + u0 - int(np.ceil(d_max)) - 3, 0)
+        ur1 = min(x + u0 + bw - int(np.floor(d_min)) + 3, w)
+        vr0, vr1 = max(y + v0 - 3, 0), min(y + v0 + bh + 3, h)
+        if ur1 - ur0 < bw or vr1 - vr0 < bh:
+            continue
+        fr = flat_mask(right_rgb[vr0:vr1, ur0:ur1], tolerance)
+        n_r, lab_r, stats_r, _ = cv2.connectedComponentsWithStats(fr.astype(np.uint8), connectivity=8)
+        # partner: the right label most frequent under the segment shifted by the mid disparity
+        xs_r = x + u0 - ur0 - int(round(d_mid))
+        ys_r = y + v0 - vr0
+        if xs_r < 0 or xs_r + bw > fr.shape[1]:
+            continue
+        under = lab_r[ys_r:ys_r + bh, xs_r:xs_r + bw][sub_l]
+        under = under[under > 0]
+        if under.size < 0.3 * area:
+            continue
+        kr = int(np.bincount(under).argmax())
+        xr, yr, bwr, bhr, area_r = (int(v) for v in stats_r[kr])
+        if area_r < 0.5 * area or area_r > 2.0 * area or xr == 0 or xr + bwr >= fr.shape[1] or yr == 0 \
+                or yr + bhr >= fr.shape[0]:
+            continue
+        # scanline ends of both segments on the image rows they share (image coordinates)
+        r0, r1 = max(y + v0, yr + vr0), min(y + v0 + bh, yr + vr0 + bhr)
+        if r1 - r0 < 2:
+            continue
+        ml = lab_l[r0 - v0:r1 - v0, x:x + bw] == k
+        mr = lab_r[r0 - vr0:r1 - vr0, xr:xr + bwr] == kr
+        any_l, a_l, b_l = _row_ends(ml)
+        any_r, a_r, b_r = _row_ends(mr)
+        a_l, b_l = a_l + x, b_l + x  # left crop columns
+        d_a = (a_l + u0 - (a_r + xr + ur0)).astype(np.float32)
+        d_b = (b_l + u0 - (b_r + xr + ur0)).astype(np.float32)
+        good = any_l & any_r & (d_a >= d_min) & (d_a <= d_max) & (d_b >= d_min) & (d_b <= d_max)
+        if good.sum() < max(2, 0.3 * (r1 - r0)):
+            continue
+        idx = np.flatnonzero(good)
+        da_s = _smooth_rows(d_a[idx])
+        db_s = _smooth_rows(d_b[idx])
+        ends_max = np.maximum(da_s, db_s)
+        lo, hi = np.percentile(ends_max, [25, 75])
+        d_top = float(np.mean(ends_max[(ends_max >= lo) & (ends_max <= hi)]))
+        rows = r0 - v0 + idx  # left crop rows
+        a = a_l[idx].astype(np.float32)
+        b = b_l[idx].astype(np.float32)
+        # the 3x3 flatness test lost one pixel on either end: put it back
+        c_lo, c_hi = max(int(a.min()) - 1, 0), min(int(b.max()) + 1, cols_c - 1)
+        cols = np.arange(c_lo, c_hi + 1, dtype=np.float32)[None, :]
+        inside = (cols >= a[:, None] - 1) & (cols <= b[:, None] + 1)
+        t = np.clip((cols - a[:, None]) / np.maximum(b - a, 1.0)[:, None], 0.0, 1.0)
+        vals = da_s[:, None] + t * (db_s - da_s)[:, None]
+        rr, cc = np.nonzero(inside)
+        disp[v0 + rows[rr], u0 + c_lo + cc] = vals[rr, cc]
+        top[v0 + rows[rr], u0 + c_lo + cc] = d_top
+        labels_out[v0 + rows[rr], u0 + c_lo + cc] = k
+        segments.append(Segment(int(k), area, (x + u0, y + v0, x + u0 + bw - 1, y + v0 + bh - 1), d_top,
+                                int(len(idx))))
+    return SegmentDisparity(disp, top, labels_out, tuple(segments), flat_out)
+
+
+def _smooth_rows(values: np.ndarray) -> np.ndarray:
+    """Rolling median (5) then rolling mean (5) along the scanlines: the outline of an aliased
+    render is quantised to whole pixels, its mean over a few rows is not."""
+    n = len(values)
+    if n < 3:
+        return values.astype(np.float32)
+    pad = np.pad(values.astype(np.float32), 2, mode="edge")
+    win = np.lib.stride_tricks.sliding_window_view(pad, 5)
+    med = np.median(win, axis=1)
+    pad2 = np.pad(med, 2, mode="edge")
+    return np.lib.stride_tricks.sliding_window_view(pad2, 5).mean(axis=1).astype(np.float32)
+
+
+def untrusted_band(seg: SegmentDisparity, ground_disparity_px: float, half_window_px: int) -> np.ndarray:
+    """Pixels next to matched segments whose area-based disparity is not to be trusted.
+
+    Horizontally the band spans the disparity jump between the segment's top and the ground (the
+    strip one camera sees and the other does not) plus half a matching window; vertically half a
+    window.
+    """
+    mask = seg.labels > 0
+    if not mask.any():
+        return np.zeros_like(mask)
+    tops = [s.top_disparity_px for s in seg.segments]
+    jump = max(0.0, max(tops) - ground_disparity_px) if tops else 0.0
+    hw = int(np.ceil(jump)) + half_window_px
+    kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (2 * hw + 1, 2 * half_window_px + 1))
+    return cv2.dilate(mask.astype(np.uint8), kernel).astype(bool) & ~mask

@@ -1,0 +1,172 @@
+"""Traversability of the height map for the UGV: slope, step, roughness and elevation filters.
+
+In the style of ETH's traversability_estimation (M. Wermelinger, P. Fankhauser, R. Diethelm,
+P. Kruesi, R. Siegwart and M. Hutter, "Navigation Planning for Legged Robots in Challenging
+Terrain", IROS 2016): several local filters run on the elevation map, each compares its value
+with the robot's critical value, and a cell is untraversable when any filter exceeds it --
+
+* slope: the inclination of the locally fitted surface (Sobel gradient of the smoothed map)
+  against the climbable slope;
+* step: the largest height difference inside a 3x3 cell window against the climbable step;
+* roughness: the standard deviation of the heights around their local mean, in a window of
+  ``roughness_window_m``, against the climbable step (a surface that rough hides steps) -- reported
+  per cell and as a reason; it does not mark cells on its own, since a window straddling an
+  obstacle's edge is rough on the free side too;
+* elevation: the height above/below the fitted ground plane against the climbable step -- the
+  filter that makes the flat top of a hill and the flat floor of a pit untraversable: the UGV
+  cannot get onto them, even though they are level.
+
+The critical values come from :class:`perception.config.UGVSpec`, raised to ``noise_k`` times the
+map's measured noise where the sensor cannot resolve them (a height difference below the noise
+is no evidence of a step). The elevation filter finds obstacle *cores*; their flanks are then
+followed outwards through cells steeper than the climbable slope, at most as far as a climbable
+slope needs to rise to the core threshold -- so the boundary lands where the flank meets the
+ground, not one noise level up it. Core components smaller than ``min_obstacle_area_m2`` are
+stereo speckle and are dropped.
+
+The grid is *not* inflated by the footprint: planners inflate (planning/inflate.py); the UGV's own
+cells and the goal disc are cleared by the caller (see :func:`perception.pipeline.perceive`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+# reason bits of TraversabilityMap.reasons
+SLOPE, STEP, ROUGH, ELEVATION, UNKNOWN = 1, 2, 4, 8, 16
+
+
+@dataclass(frozen=True)
+class TraversabilityMap:
+    obstacle: np.ndarray  # bool (rows, cols): True = not traversable
+    reasons: np.ndarray  # uint8 bit set of SLOPE, STEP, ROUGH, ELEVATION, UNKNOWN
+    slope_deg: np.ndarray  # float32
+    step_m: np.ndarray  # float32
+    roughness_m: np.ndarray  # float32
+    relative_height_m: np.ndarray  # float32 height above the ground plane (smoothed), NaN unknown
+    noise_m: float  # robust std of the smoothed map's ground residual
+    step_threshold_m: float
+    slope_threshold_deg: float
+    score: np.ndarray  # float32 in [0, 1]: 1 - worst filter value / its critical value (0 = obstacle)
+
+
+def _nan_fill(a: np.ndarray, value: float) -> np.ndarray:
+    return np.where(np.isfinite(a), a, np.float32(value)).astype(np.float32)
+
+
+def _drop_small(mask: np.ndarray, min_cells: float) -> np.ndarray:
+    if min_cells <= 1 or not mask.any():
+        return mask
+    n, lab, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
+    keep = np.zeros(n, bool)
+    keep[1:] = stats[1:, cv2.CC_STAT_AREA] >= min_cells
+    return keep[lab]
+
+
+def _extend_rims(core: np.ndarray, seeds: np.ndarray, height: np.ndarray, grad: np.ndarray, cell_m: float,
+                 min_grad: float, max_reach_m: float) -> np.ndarray:
+    """Extend ``core`` from its boundary cells in ``seeds`` down the flank to where it meets the ground.
+
+    A boundary cell at height |h| on a flank of gradient g lies |h| / g from the rim (linear flank);
+    every cell within that distance (at most ``max_reach_m``) becomes obstacle.
+    """
+    out = core.copy()
+    if max_reach_m <= 0 or not seeds.any():
+        return out
+    border = seeds & ~cv2.erode(core.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+    rr, cc = np.nonzero(border)
+    if rr.size == 0:
+        return out
+    reach = np.minimum(np.abs(height[rr, cc]) / np.maximum(grad[rr, cc], min_grad), max_reach_m)
+    n = int(math.floor(max_reach_m / cell_m))
+    rows, cols = core.shape
+    for dr in range(-n, n + 1):
+        for dc in range(-n, n + 1):
+            dist = cell_m * math.hypot(dr, dc)
+            if dist == 0.0 or dist > max_reach_m:
+                continue
+            sel = reach >= dist
+            r2, c2 = rr[sel] + dr, cc[sel] + dc
+            ok = (r2 >= 0) & (r2 < rows) & (c2 >= 0) & (c2 < cols)
+            out[r2[ok], c2[ok]] = True
+    return out
+
+
+def traversability(relative_height_m: np.ndarray, known: np.ndarray, ground_cells: np.ndarray,
+                   measured: np.ndarray, cell_size_m: float, climbable_slope_deg: float, climbable_step_m: float,
+                   noise_k: float, roughness_window_m: float, min_obstacle_area_m2: float,
+                   unknown_is_obstacle: bool, rim_reach_m: float, elevation_filter: bool = True,
+                   ) -> TraversabilityMap:
+    """Obstacle grid from heights relative to the ground plane (NaN = unknown).
+
+    ``ground_cells`` (bool) marks the cells the ground-plane fit used as inliers (the map's noise is
+    measured on them); ``measured`` marks cells with textured stereo samples (only their obstacle
+    boundaries are extended down a flank: an untextured segment's outline is already its edge).
+    ``rim_reach_m`` is how far a boundary may be extended: the map cannot place a rim more
+    precisely than half a matching window on the ground.
+    """
+    rel = np.asarray(relative_height_m, dtype=np.float32)
+    known = np.asarray(known, dtype=bool) & np.isfinite(rel)
+    h = float(cell_size_m)
+    smooth = cv2.medianBlur(_nan_fill(rel, 0.0), 3)
+    smooth = np.where(known, smooth, np.float32(0.0))
+    ref = ground_cells & known
+    if ref.sum() >= 10:
+        resid = smooth[ref]
+        noise = 1.4826 * float(np.median(np.abs(resid - np.median(resid))))
+    else:
+        noise = float("nan")
+    noise_eff = noise if math.isfinite(noise) else 0.0
+    t_step = max(climbable_step_m, noise_k * noise_eff)
+    tan_slope = math.tan(math.radians(climbable_slope_deg))
+    min_cells = min_obstacle_area_m2 / (h * h)
+
+    gx = cv2.Sobel(smooth, cv2.CV_32F, 1, 0, ksize=3) * np.float32(1.0 / (8.0 * h))
+    gy = cv2.Sobel(smooth, cv2.CV_32F, 0, 1, ksize=3) * np.float32(1.0 / (8.0 * h))
+    grad = cv2.magnitude(gx, gy)
+    slope_deg = np.degrees(np.arctan(grad)).astype(np.float32)
+    # a gradient of pure noise has std noise * sqrt(12) / (8 h) per Sobel axis
+    t_grad = max(tan_slope, noise_k * noise_eff * math.sqrt(12.0) / (8.0 * h))
+    kernel = np.ones((3, 3), np.uint8)
+    step = cv2.subtract(cv2.dilate(smooth, kernel), cv2.erode(smooth, kernel))
+    win = max(3, int(round(roughness_window_m / h)) | 1)
+    mean = cv2.blur(smooth, (win, win))
+    var = cv2.blur(smooth * smooth, (win, win)) - mean * mean
+    rough = np.sqrt(np.maximum(var, 0.0)).astype(np.float32)
+
+    reasons = np.zeros(rel.shape, np.uint8)
+    obstacle = np.zeros(rel.shape, bool)
+    if elevation_filter:
+        core = _drop_small(known & (np.abs(smooth) > t_step), min_cells)
+        reasons[core] |= ELEVATION
+        grown = _extend_rims(core, core & measured, smooth, grad, h, tan_slope, rim_reach_m)
+        reasons[grown & ~core] |= SLOPE
+        obstacle |= grown
+    # local filters, each against its critical value raised to the noise floor. A step marks the
+    # cell on its far side from the ground (the top of a box, the floor of a pit), where the truth
+    # puts the obstacle; isolated hits of noise are dropped with the same speckle size as the cores.
+    # The 3x3 max-min carries twice one cell's noise: it must exceed twice the threshold.
+    elev = np.abs(smooth)
+    sided = cv2.subtract(elev, cv2.erode(elev, kernel))
+    steep = known & (grad > t_grad)
+    stepped = known & (sided > 2.0 * t_step)
+    rough_bad = known & (rough > t_step)
+    local = _drop_small(steep & stepped, min_cells)
+    reasons[local & steep] |= SLOPE
+    reasons[local & stepped] |= STEP
+    reasons[(local | obstacle) & rough_bad] |= ROUGH
+    obstacle |= local
+    if unknown_is_obstacle:
+        reasons[~known] |= UNKNOWN
+        obstacle |= ~known
+    worst = np.maximum.reduce([grad / np.float32(tan_slope), step / np.float32(max(2.0 * t_step, 1e-6)),
+                               rough / np.float32(max(t_step, 1e-6)), np.abs(smooth) / np.float32(max(t_step, 1e-6))])
+    score = np.clip(1.0 - worst, 0.0, 1.0).astype(np.float32)
+    score[obstacle] = 0.0
+    rel_out = np.where(known, smooth, np.float32(np.nan)).astype(np.float32)
+    return TraversabilityMap(obstacle, reasons, slope_deg, step.astype(np.float32), rough, rel_out, noise,
+                             t_step, float(math.degrees(math.atan(t_grad))), score)

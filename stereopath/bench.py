@@ -1,0 +1,643 @@
+"""Benchmark sweeps: many headless episodes in parallel, one CSV row per finished episode.
+
+A sweep is a list of :class:`Job` (seed, planner, map, difficulty, env settings). :func:`run_sweep`
+runs the jobs that ``DIR/episodes.csv`` does not hold yet, over a process pool (``spawn`` context,
+so every PyBullet client is created inside its worker) or on Ray, and appends each finished
+episode to the CSV at once (flushed and fsynced): an interrupted sweep keeps every finished row,
+and running it again resumes. An episode that raises becomes a failed row (``success`` False,
+``reason`` ``"error: ..."``, the message in ``error``); a worker process that dies (segfault, out of
+memory) is retried once, then recorded the same way.
+
+The episode function is injectable (``episode_fn``): a picklable callable or a ``"module:function"``
+string with the signature of :func:`stereopath.episode.run_episode`; it returns
+``(metrics, record)``. The record is optional: when it carries the plan and the driven trace, they
+are saved as ``DIR/paths/.../*.npz`` for the report's path figures.
+
+Rows depend only on the job (episodes are seeded), so the same command gives the same rows on any
+run, apart from :data:`TIMING_FIELDS`. The CSV's row order follows completion; readers sort.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import hashlib
+import importlib
+import io
+import json
+import math
+import multiprocessing as mp
+import os
+import sys
+import time
+import traceback
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+CSV_NAME = "episodes.csv"
+#: columns a sweep adds to the episode's METRIC_FIELDS
+EXTRA_FIELDS = ("settings", "error", "job_wall_s", "finished_at")
+#: columns that measure compute or clock time: they differ between runs of the same job
+TIMING_FIELDS = ("perception_s", "planning_s", "smoothing_s", "wall_s", "job_wall_s", "finished_at")
+#: what identifies a row (resume skips a job whose key is already in the CSV)
+KEY_FIELDS = ("seed", "planner", "map", "difficulty", "settings")
+DEFAULT_EPISODE_FN = "stereopath.episode:run_episode"
+BACKENDS = ("local", "ray")
+#: Ray retries a task whose worker died this many times minus one, then it is a failed row
+MAX_WORKER_DEATHS = 2
+
+EpisodeFn = Callable[..., tuple[dict[str, Any], Any]]
+
+
+# --- jobs -------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Job:
+    """One episode of a sweep. ``settings`` is the canonical JSON of the env overrides."""
+
+    seed: int
+    planner: str
+    map_kind: str
+    difficulty: str
+    settings: str = "{}"
+
+    @property
+    def key(self) -> tuple[str, str, str, str, str]:
+        return (str(int(self.seed)), self.planner, self.map_kind, self.difficulty, self.settings)
+
+    def env_kwargs(self) -> dict[str, Any]:
+        return {k: tuple(v) if isinstance(v, list) else v for k, v in json.loads(self.settings).items()}
+
+    @property
+    def slug(self) -> str:
+        """A file-name-safe id of the job (used for its paths .npz)."""
+        return f"seed{int(self.seed)}_{self.planner}_{self.map_kind}"
+
+
+def settings_slug(settings: str) -> str:
+    """``base`` for no overrides, else a short stable hash of the settings JSON."""
+    if settings in ("", "{}"):
+        return "base"
+    return "s" + hashlib.sha1(settings.encode()).hexdigest()[:10]
+
+
+def row_key(row: dict[str, Any]) -> tuple[str, str, str, str, str]:
+    return (str(int(float(row["seed"]))), str(row["planner"]), str(row["map"]), str(row["difficulty"]),
+            str(row.get("settings") or "{}"))
+
+
+def parse_seeds(text: str) -> list[int]:
+    """``"0-49"``, ``"3"``, ``"0-4,10,20-22"`` -> sorted unique seeds; bad text raises ValueError."""
+    seeds: set[int] = set()
+    for part in str(text).split(","):
+        part = part.strip()
+        if not part:
+            continue
+        try:
+            if "-" in part[1:]:
+                lo_s, hi_s = part.split("-", 1) if not part.startswith("-") else ("", "")
+                lo, hi = int(lo_s), int(hi_s)
+                if lo > hi:
+                    raise ValueError
+                seeds.update(range(lo, hi + 1))
+            else:
+                seeds.add(int(part))
+        except ValueError:
+            raise ValueError(f"--seeds: cannot read {part!r}; use e.g. 0-49 or 0,3,7-9 (integers >= 0)") from None
+    if not seeds:
+        raise ValueError("--seeds: no seed given; use e.g. 0-49")
+    if min(seeds) < 0:
+        raise ValueError("--seeds: seeds must be integers >= 0")
+    return sorted(seeds)
+
+
+def canonical_settings(difficulty: str, settings: dict[str, Any] | None) -> str:
+    """Validate env overrides against the preset and return their canonical JSON.
+
+    Values equal to the preset's own are dropped (so ``image_noise_std=0`` and no override are one
+    job), integers given for float fields become floats, pairs become lists. Unknown fields raise
+    ``TypeError``, out-of-range values ``ValueError`` (both from the env's config, naming the field).
+    """
+    from envs.config import preset
+
+    settings = dict(settings or {})
+    cfg = preset(difficulty, **settings)
+    base = preset(difficulty)
+    out: dict[str, Any] = {}
+    for name in sorted(settings):
+        value = getattr(cfg, name)
+        default = getattr(base, name)
+        if isinstance(default, float) and isinstance(value, int) and not isinstance(value, bool):
+            value = float(value)
+        if isinstance(value, tuple):
+            value = list(value)
+        if value == (list(default) if isinstance(default, tuple) else default):
+            continue
+        try:
+            json.dumps(value)
+        except TypeError:
+            raise ValueError(f"{name}: a sweep setting must be a JSON value (number, string, bool, pair)") from None
+        out[name] = value
+    return json.dumps(out, sort_keys=True, separators=(",", ":"))
+
+
+def make_jobs(planners: Sequence[str], maps: Sequence[str], seeds: Iterable[int], difficulties: Sequence[str],
+              settings: Sequence[dict[str, Any]] = ({},), validate: bool = True) -> list[Job]:
+    """Every combination, seed-major (so an interrupted sweep has whole seeds), without duplicates."""
+    seeds = list(seeds)
+    jobs: list[Job] = []
+    seen: set[tuple[str, ...]] = set()
+    for difficulty in difficulties:
+        canon = [canonical_settings(difficulty, s) if validate else json.dumps(s, sort_keys=True,
+                                                                              separators=(",", ":"))
+                 for s in settings]
+        for s in dict.fromkeys(canon):
+            for seed in seeds:
+                for planner in planners:
+                    for map_kind in maps:
+                        job = Job(int(seed), planner, map_kind, difficulty, s)
+                        if job.key not in seen:
+                            seen.add(job.key)
+                            jobs.append(job)
+    return jobs
+
+
+# --- CSV --------------------------------------------------------------------------------------------
+def csv_fields() -> tuple[str, ...]:
+    """The columns of episodes.csv: the episode's METRIC_FIELDS, then :data:`EXTRA_FIELDS`."""
+    from stereopath.episode import METRIC_FIELDS
+
+    return tuple(dict.fromkeys(tuple(METRIC_FIELDS) + EXTRA_FIELDS))
+
+
+def _cell(value: Any) -> str:
+    if value is None:
+        return ""
+    if isinstance(value, bool):
+        return "True" if value else "False"
+    if isinstance(value, float):
+        return repr(value) if math.isfinite(value) else ("nan" if math.isnan(value) else repr(value))
+    if hasattr(value, "item") and not isinstance(value, (str, bytes)):  # numpy scalar
+        return _cell(value.item())
+    return str(value).replace("\r", " ").replace("\n", " | ")
+
+
+def read_rows(csv_path: Path) -> list[dict[str, str]]:
+    """The rows of an episodes.csv as dicts of strings (``[]`` when the file does not exist)."""
+    csv_path = Path(csv_path)
+    if not csv_path.exists():
+        return []
+    with open(csv_path, newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+class CsvAppender:
+    """Appends rows to episodes.csv, one write + flush + fsync per row; repairs a torn last line."""
+
+    def __init__(self, path: Path, fields: Sequence[str]) -> None:
+        self.path = Path(path)
+        self.fields = tuple(fields)
+        self._repair_and_check()
+        new = not self.path.exists() or self.path.stat().st_size == 0
+        self._fh = open(self.path, "a", newline="")  # noqa: SIM115 (kept open for the sweep)
+        if new:
+            self._write_line(self.fields)
+
+    def _repair_and_check(self) -> None:
+        if not self.path.exists():
+            return
+        data = self.path.read_bytes()
+        if data and not data.endswith(b"\n"):  # a write cut by a kill: drop the torn row
+            cut = data.rfind(b"\n") + 1
+            with open(self.path, "r+b") as fh:
+                fh.truncate(cut)
+            data = data[:cut]
+        if not data:
+            return
+        header = next(csv.reader(io.StringIO(data.split(b"\n", 1)[0].decode())))
+        if tuple(header) != self.fields:
+            raise ValueError(
+                f"{self.path} has the columns {header}, not this version's {list(self.fields)}; "
+                "use another --out directory (or move the old CSV away)")
+
+    def _write_line(self, values: Sequence[str]) -> None:
+        buf = io.StringIO()
+        csv.writer(buf, lineterminator="\n").writerow(values)
+        self._fh.write(buf.getvalue())
+        self._fh.flush()
+        os.fsync(self._fh.fileno())
+
+    def append(self, row: dict[str, Any]) -> None:
+        self._write_line([_cell(row.get(f)) for f in self.fields])
+
+    def close(self) -> None:
+        self._fh.close()
+
+
+def rewrite_without_failures(csv_path: Path) -> int:
+    """Drop the failed (error) rows of a CSV, atomically; returns how many were dropped."""
+    rows = read_rows(csv_path)
+    if not rows:
+        return 0
+    keep = [r for r in rows if not r.get("error")]
+    if len(keep) == len(rows):
+        return 0
+    with open(csv_path, newline="") as fh:
+        header = next(csv.reader(fh))
+    tmp = Path(str(csv_path) + ".tmp")
+    with open(tmp, "w", newline="") as fh:
+        writer = csv.writer(fh, lineterminator="\n")
+        writer.writerow(header)
+        for r in keep:
+            writer.writerow([r.get(f, "") for f in header])
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, csv_path)
+    return len(rows) - len(keep)
+
+
+# --- the worker side -------------------------------------------------------------------------------
+def resolve_episode_fn(fn: EpisodeFn | str | None) -> EpisodeFn:
+    """A callable from a callable, a ``"module:function"`` string, or None (the real episode)."""
+    if fn is None:
+        fn = DEFAULT_EPISODE_FN
+    if callable(fn):
+        return fn
+    if not isinstance(fn, str) or ":" not in fn:
+        raise ValueError(f"episode function {fn!r} must be a callable or 'module:function'")
+    module, _, attr = fn.partition(":")
+    obj = getattr(importlib.import_module(module), attr, None)
+    if not callable(obj):
+        raise ValueError(f"episode function {fn!r}: {module} has no callable {attr!r}")
+    return obj
+
+
+def _error_text(exc: BaseException) -> str:
+    frames = traceback.extract_tb(exc.__traceback__)
+    where = f" [at {Path(frames[-1].filename).name}:{frames[-1].lineno} in {frames[-1].name}]" if frames else ""
+    return f"{type(exc).__name__}: {exc}{where}"
+
+
+def failed_row(job: Job, message: str) -> dict[str, Any]:
+    """The row of an episode that did not produce metrics."""
+    short = message.split(" [at ", 1)[0]
+    if len(short) > 300:
+        short = short[:297] + "..."
+    return {"success": False, "reason": f"error: {short}", "error": message, "steps": 0}
+
+
+def _as_xy(a: Any) -> Any:
+    import numpy as np
+
+    if a is None:
+        return np.zeros((0, 2), np.float32)
+    arr = np.asarray(a, dtype=np.float32)
+    return arr.reshape(-1, arr.shape[-1])[:, :2] if arr.size else np.zeros((0, 2), np.float32)
+
+
+def extract_paths(record: Any) -> dict[str, Any] | None:
+    """The plan, the smoothed trajectory and the driven trace of a record (None if it has none)."""
+    import numpy as np
+
+    agent = getattr(record, "agent", None)
+    if record is None or agent is None:
+        return None
+    plan = getattr(agent, "plan", None)
+    traj = getattr(agent, "trajectory", None)
+    start = getattr(agent, "start_pose", None)
+    goal = getattr(agent, "goal_xy", None)
+    plan_ok = plan is not None and bool(getattr(plan, "success", False))
+    return {
+        "plan_m": _as_xy(plan.waypoints_m if plan_ok else None),
+        "trajectory_m": _as_xy(traj.pos_m if traj is not None else None),
+        "driven_m": _as_xy(getattr(record, "true_xy", None) or None),
+        "start_m": np.asarray(start if start is not None else [np.nan] * 3, dtype=np.float64),
+        "goal_m": np.asarray(goal if goal is not None else [np.nan] * 2, dtype=np.float64),
+    }
+
+
+def execute_job(job: Job, episode_fn: EpisodeFn | str | None = None,
+                want_paths: bool = True) -> tuple[dict[str, Any], dict[str, Any] | None]:
+    """Run one job (in a worker); never raises: an exception becomes a failed row."""
+    t0 = time.perf_counter()
+    paths = None
+    try:
+        fn = resolve_episode_fn(episode_fn)
+        metrics, record = fn(job.seed, job.planner, job.map_kind, job.difficulty, env_kwargs=job.env_kwargs())
+        row = dict(metrics)
+        row["error"] = ""
+        if want_paths:
+            paths = extract_paths(record)
+    except Exception as exc:  # the sweep goes on; the row says what happened
+        row = failed_row(job, _error_text(exc))
+    row.update(seed=int(job.seed), planner=job.planner, map=job.map_kind, difficulty=job.difficulty,
+               settings=job.settings)
+    row["job_wall_s"] = time.perf_counter() - t0
+    row["finished_at"] = time.strftime("%Y-%m-%dT%H:%M:%S", time.gmtime())
+    return row, paths
+
+
+def paths_file(out_dir: Path, job: Job) -> Path:
+    return Path(out_dir) / "paths" / job.difficulty / settings_slug(job.settings) / f"{job.slug}.npz"
+
+
+def _save_paths(out_dir: Path, job: Job, paths: dict[str, Any]) -> None:
+    import numpy as np
+
+    target = paths_file(out_dir, job)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    tmp = target.with_name(target.stem + ".tmp.npz")
+    np.savez_compressed(tmp, **paths)
+    os.replace(tmp, target)
+
+
+# --- the sweep --------------------------------------------------------------------------------------
+@dataclass
+class SweepProgress:
+    """What a progress callback receives after each finished episode (and once at the start)."""
+
+    done: int  # episodes finished in this run
+    total: int  # episodes to run in this run (skipped ones excluded)
+    failed: int
+    skipped: int  # already in the CSV
+    elapsed_s: float
+
+    @property
+    def eta_s(self) -> float:
+        """Time left, from the mean rate so far (NaN before the first episode finishes)."""
+        if self.done == 0:
+            return math.nan
+        return self.elapsed_s / self.done * (self.total - self.done)
+
+
+@dataclass
+class SweepResult:
+    csv_path: Path
+    total: int  # jobs asked for
+    skipped: int  # already present
+    ran: int  # finished in this run
+    failed: int  # of those, failed rows
+    elapsed_s: float
+
+
+class _Lock:
+    """An exclusive lock on DIR, so two sweeps never append to one CSV at once."""
+
+    def __init__(self, out_dir: Path) -> None:
+        self.path = Path(out_dir) / ".bench.lock"
+        self._fh: Any = None
+
+    def __enter__(self) -> _Lock:
+        self._fh = open(self.path, "w")  # noqa: SIM115
+        try:
+            import fcntl
+        except ImportError:  # not POSIX: no lock
+            return self
+        try:
+            fcntl.flock(self._fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            self._fh.close()
+            raise RuntimeError(f"another sweep is writing {self.path.parent} (lock {self.path}); "
+                               "wait for it or use another --out") from None
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self._fh.close()
+
+
+def run_sweep(jobs: Sequence[Job], out_dir: Path | str, *, episode_fn: EpisodeFn | str | None = None,
+              workers: int | None = None, backend: str = "local", ray_address: str | None = None,
+              save_paths: bool = True, retry_failed: bool = False,
+              progress: Callable[[SweepProgress], None] | None = None) -> SweepResult:
+    """Run the jobs not yet in ``out_dir/episodes.csv`` and append a row for each as it finishes.
+
+    ``workers``: processes (local) or concurrent tasks (ray); None = all cores; 0 = run serially in
+    this process (debugging). ``retry_failed`` first drops the CSV's failed rows so they run again.
+    """
+    if backend not in BACKENDS:
+        raise ValueError(f"--backend: {backend!r} is not one of {BACKENDS}")
+    if workers is not None and (not isinstance(workers, int) or workers < 0):
+        raise ValueError(f"--workers: {workers!r} must be an integer >= 0 (0 = no pool)")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    csv_path = out / CSV_NAME
+    fields = csv_fields()
+    t0 = time.perf_counter()
+    with _Lock(out):
+        if retry_failed:
+            rewrite_without_failures(csv_path)
+        appender = CsvAppender(csv_path, fields)
+        try:
+            present = {row_key(r) for r in read_rows(csv_path)}
+            unique = list({j.key: j for j in jobs}.values())
+            todo = [j for j in unique if j.key not in present]
+            state = SweepProgress(0, len(todo), 0, len(unique) - len(todo), 0.0)
+            if progress is not None:
+                progress(state)
+
+            def finish(job: Job, row: dict[str, Any], paths: dict[str, Any] | None) -> None:
+                if job.key in present:  # never a second row for one combination
+                    return
+                present.add(job.key)
+                if paths is not None and save_paths:
+                    try:
+                        _save_paths(out, job, paths)
+                    except OSError:
+                        pass  # the figure misses this episode; the row is what counts
+                appender.append(row)
+                state.done += 1
+                state.failed += bool(row.get("error"))
+                state.elapsed_s = time.perf_counter() - t0
+                if progress is not None:
+                    progress(state)
+
+            n = (os.cpu_count() or 1) if workers is None else workers
+            if todo:
+                if backend == "ray":
+                    _run_ray(todo, episode_fn, max(1, n), ray_address, save_paths, finish)
+                elif n == 0:
+                    for job in todo:
+                        finish(job, *execute_job(job, episode_fn, save_paths))
+                else:
+                    _run_pool(todo, episode_fn, min(n, len(todo)), save_paths, out / ".running", finish)
+        finally:
+            appender.close()
+    return SweepResult(csv_path, len(unique), state.skipped, state.done, state.failed, time.perf_counter() - t0)
+
+
+def _quiet_worker() -> None:
+    """Pool initializer: send the worker's C-level stdout (PyBullet's connect banner) to /dev/null,
+    so the progress bar stays readable; stderr (tracebacks) is kept."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, 1)
+        os.close(devnull)
+    except OSError:
+        pass
+
+
+def _pool_execute(job: Job, episode_fn: EpisodeFn | str | None, want_paths: bool,
+                  marker: str) -> tuple[dict[str, Any], dict[str, Any] | None]:
+    """:func:`execute_job` with a marker file that exists while the job runs (to find, when a
+    worker process dies, which jobs were running)."""
+    Path(marker).touch()
+    try:
+        return execute_job(job, episode_fn, want_paths)
+    finally:
+        Path(marker).unlink(missing_ok=True)
+
+
+def _run_pool(todo: list[Job], episode_fn: EpisodeFn | str | None, workers: int, want_paths: bool,
+              marker_dir: Path, finish: Callable[[Job, dict[str, Any], dict[str, Any] | None], None]) -> None:
+    """A spawn-context process pool. When a worker process dies the pool breaks: the jobs that were
+    running then are run again one at a time, each in a pool of its own; a job whose worker dies
+    there too is a failed row; the rest of the sweep goes on in a new pool."""
+    ctx = mp.get_context("spawn")
+    marker_dir.mkdir(parents=True, exist_ok=True)
+    order = {job.key: i for i, job in enumerate(todo)}
+    finished: set[tuple[str, ...]] = set()
+
+    def finish_once(job: Job, row: dict[str, Any], paths: dict[str, Any] | None) -> None:
+        finished.add(job.key)
+        finish(job, row, paths)
+
+    def marker(job: Job) -> Path:
+        return marker_dir / hashlib.sha1(repr(job.key).encode()).hexdigest()
+
+    def run_round(batch: list[Job], n_workers: int) -> list[Job]:
+        """Run a batch; returns the jobs that were running when the pool broke (empty if it did not)."""
+        for stale in marker_dir.iterdir():
+            stale.unlink(missing_ok=True)
+        pool = ProcessPoolExecutor(max_workers=n_workers, mp_context=ctx, initializer=_quiet_worker)
+        futures: dict[Future, Job] = {
+            pool.submit(_pool_execute, job, episode_fn, want_paths, str(marker(job))): job for job in batch}
+        left = {job.key for job in batch}
+        broken = False
+        try:
+            waiting = set(futures)
+            while waiting and not broken:
+                done, waiting = wait(waiting, return_when=FIRST_COMPLETED)
+                for fut in sorted(done, key=lambda f: order[futures[f].key]):
+                    job = futures[fut]
+                    try:
+                        row, paths = fut.result()
+                    except BrokenProcessPool:
+                        broken = True
+                        continue
+                    except Exception as exc:  # e.g. the job or its result could not be pickled
+                        row, paths = {**failed_row(job, _error_text(exc)), **_key_cols(job)}, None
+                    left.discard(job.key)
+                    finish_once(job, row, paths)
+        except BaseException:
+            pool.shutdown(wait=False, cancel_futures=True)
+            raise
+        pool.shutdown(wait=True, cancel_futures=True)
+        if not broken:
+            return []
+        running = [job for job in batch if job.key in left and marker(job).exists()]
+        if not running and len(left) == len(batch):
+            raise RuntimeError("the worker processes die before running any episode; check that the episode "
+                               "function and its imports load in a fresh (spawned) Python process")
+        return running
+
+    pending = list(todo)
+    while pending:
+        suspects = run_round(pending, min(workers, len(pending)))
+        for job in suspects:
+            if job.key not in finished and run_round([job], 1):
+                msg = ("WorkerDied: the worker process running this episode died, twice (in the pool and "
+                       "alone): segfault, out of memory or os._exit")
+                finish_once(job, {**failed_row(job, msg), **_key_cols(job)}, None)
+        pending = [job for job in pending if job.key not in finished]
+
+
+def _key_cols(job: Job) -> dict[str, Any]:
+    return {"seed": int(job.seed), "planner": job.planner, "map": job.map_kind, "difficulty": job.difficulty,
+            "settings": job.settings, "finished_at": time.strftime("%Y-%m-%dT%H:%M:%S", time.gmtime())}
+
+
+def _run_ray(todo: list[Job], episode_fn: EpisodeFn | str | None, workers: int, address: str | None,
+             want_paths: bool, finish: Callable[[Job, dict[str, Any], dict[str, Any] | None], None]) -> None:
+    """The same jobs as Ray tasks (one CPU each, at most ``workers`` in flight)."""
+    try:
+        import ray
+    except ImportError:
+        raise RuntimeError("--backend ray needs ray: pip install 'stereopath[ray]' (or pip install ray)") from None
+    if not ray.is_initialized():
+        if address:
+            ray.init(address=address)
+        else:
+            ray.init(num_cpus=workers, include_dashboard=False)
+    task = ray.remote(num_cpus=1, max_retries=MAX_WORKER_DEATHS - 1)(execute_job)
+    queue = list(todo)
+    in_flight: dict[Any, Job] = {}
+    while queue or in_flight:
+        while queue and len(in_flight) < workers:
+            job = queue.pop(0)
+            in_flight[task.remote(job, episode_fn, want_paths)] = job
+        ready, _ = ray.wait(list(in_flight), num_returns=1)
+        for ref in ready:
+            job = in_flight.pop(ref)
+            try:
+                row, paths = ray.get(ref)
+            except Exception as exc:  # a crashed worker, or a task error outside execute_job
+                row, paths = {**failed_row(job, _error_text(exc)), **_key_cols(job)}, None
+            finish(job, row, paths)
+
+
+# --- scenes for the path figures ---------------------------------------------------------------------
+def scene_file(out_dir: Path, difficulty: str, settings: str, seed: int) -> Path:
+    return Path(out_dir) / "scenes" / f"{difficulty}_{settings_slug(settings)}_seed{int(seed)}.npz"
+
+
+def save_scene(out_dir: Path, difficulty: str, settings: str, seed: int) -> Path:
+    """Reset the env on ``seed`` and keep what a path figure needs: the drone's left image, the
+    left camera, and (evaluation only) the true kind grid. Returns the .npz path; kept if present."""
+    target = scene_file(out_dir, difficulty, settings, seed)
+    if target.exists():
+        return target
+    import gymnasium as gym
+    import numpy as np
+
+    import envs  # noqa: F401  (registers StereoPath-v0)
+
+    kwargs = Job(seed, "", "", difficulty, settings).env_kwargs()
+    with _c_stdout_silenced():  # PyBullet's connect banner
+        env = gym.make("StereoPath-v0", difficulty=difficulty, **kwargs)
+    try:
+        with _c_stdout_silenced():
+            obs, info = env.reset(seed=int(seed))
+        cal = info["calibration"]
+        truth = env.unwrapped.ground_truth()
+        target.parent.mkdir(parents=True, exist_ok=True)
+        tmp = target.with_name(target.stem + ".tmp.npz")
+        np.savez_compressed(tmp, left=obs["left"], K=np.asarray(cal["K"], float),
+                            image_size=np.asarray(cal["image_size"], int), left_pose=np.asarray(cal["left_pose"]),
+                            kind=np.asarray(truth.kind, np.uint8), cell_size_m=float(truth.cell_size_m),
+                            origin_m=np.asarray(truth.origin_m, float))
+        os.replace(tmp, target)
+    finally:
+        env.close()
+    return target
+
+
+@contextlib.contextmanager
+def _c_stdout_silenced() -> Iterator[None]:
+    """Point file descriptor 1 at /dev/null for the block (C libraries print there directly)."""
+    try:
+        sys.stdout.flush()
+        saved = os.dup(1)
+        devnull = os.open(os.devnull, os.O_WRONLY)
+    except (OSError, ValueError):
+        yield
+        return
+    try:
+        os.dup2(devnull, 1)
+        yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+        os.close(devnull)

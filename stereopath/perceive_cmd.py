@@ -1,0 +1,119 @@
+"""``stereopath perceive LEFT RIGHT --calib CALIB.json --out DIR``: perception on any stereo pair.
+
+Writes DIR/disparity.npy (float32 px, NaN invalid), DIR/depth.npy (float32 m, NaN invalid),
+DIR/scene.json (what was found and what was not, the reliability flags, timings) and
+DIR/overlay.png (the paper's figure style: disparity corners as red asterisks, image corners as
+green plus signs, Hough segment endpoints as red crosses, the start and the goal). A pair with
+no marker or no goal still yields disparity, depth and features, with exit code 0; bad inputs
+(unreadable images, sizes that differ, an invalid calibration) exit with code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "perceive", help="run perception on a stereo pair: disparity.npy, depth.npy, scene.json, overlay.png",
+        description="Run StereoPath perception on a rectified stereo pair. CALIB.json holds fx, fy, cx, cy (or K), "
+        "baseline_m and optionally camera_height_m, image_size, left_pose and the disparity range "
+        "(min_disparity, num_disparities).",
+    )
+    p.add_argument("left", type=Path, help="left image (PNG/JPEG)")
+    p.add_argument("right", type=Path, help="right image (PNG/JPEG), same size")
+    p.add_argument("--calib", type=Path, required=True, help="calibration JSON")
+    p.add_argument("--out", type=Path, required=True, help="output directory (created if missing)")
+    p.add_argument("--arena-size", type=float, default=None,
+                   help="side [m] of the square area the grids cover, centred at the origin "
+                        "(default: the left camera's footprint on the ground)")
+    p.add_argument("--stereo-preset", default="default", choices=("default", "paper"),
+                   help="SGBM settings: default, or the paper's omega=50 / window 10")
+    p.add_argument("--marker-id", type=int, default=0, help="ArUco id of the start marker (default 0)")
+    p.set_defaults(func=run)
+
+
+def _read_rgb(path: Path) -> np.ndarray:
+    img = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if img is None:
+        raise ValueError(f"cannot read image {path}")
+    return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+
+
+def _star(img: np.ndarray, p: tuple[int, int], colour: tuple[int, int, int], r: int = 4) -> None:
+    for ang in (0, 60, 120):
+        dx, dy = r * math.cos(math.radians(ang)), r * math.sin(math.radians(ang))
+        cv2.line(img, (int(p[0] - dx), int(p[1] - dy)), (int(p[0] + dx), int(p[1] + dy)), colour, 1, cv2.LINE_AA)
+
+
+def draw_overlay(left_rgb: np.ndarray, scene: Any) -> np.ndarray:
+    """BGR overlay of the scene's features on the left image, in the paper's figure style."""
+    img = cv2.cvtColor(left_rgb, cv2.COLOR_RGB2BGR).copy()
+    red, green, blue, yellow = (0, 0, 255), (0, 200, 0), (255, 0, 0), (0, 255, 255)
+    f = scene.features
+    for a, b in f.segments_px:
+        cv2.line(img, (int(round(a[0])), int(round(a[1]))), (int(round(b[0])), int(round(b[1]))), (255, 255, 0), 1)
+    for (u, v), kept in zip(f.image_corners_px, f.image_corners_kept, strict=True):
+        if kept:
+            cv2.drawMarker(img, (int(round(u)), int(round(v))), green, cv2.MARKER_CROSS, 9, 1)
+    for (u, v), kept in zip(f.disparity_corners_px, f.disparity_corners_kept, strict=True):
+        if kept:
+            _star(img, (int(round(u)), int(round(v))), red)
+    for u, v in f.segment_endpoints_px:
+        cv2.drawMarker(img, (int(round(u)), int(round(v))), red, cv2.MARKER_TILTED_CROSS, 9, 1)
+    if scene.start is not None:
+        s = scene.start
+        cv2.polylines(img, [np.rint(s.corners_px).astype(np.int32)], True, blue, 1)
+        c = (int(round(s.centre_px[0])), int(round(s.centre_px[1])))
+        cv2.circle(img, c, 3, red, -1)
+        tip = (int(round(c[0] + 20 * math.cos(s.yaw_rad))), int(round(c[1] - 20 * math.sin(s.yaw_rad))))
+        cv2.arrowedLine(img, c, tip, blue, 2, tipLength=0.3)
+        cv2.rectangle(img, (c[0] - 3, c[1] - 3), (c[0] + 3, c[1] + 3), blue, 1)
+    if scene.goal is not None:
+        g = scene.goal
+        c = (int(round(g.centre_px[0])), int(round(g.centre_px[1])))
+        cv2.circle(img, c, int(round(g.radius_px)), yellow, 2)
+        cv2.drawMarker(img, c, blue, cv2.MARKER_DIAMOND, 8, 2)
+    y = 16
+    for key in ("start", "goal", "stereo", "reliability"):
+        text = f"{key}: {scene.status.get(key, '?')}"[:100]
+        cv2.putText(img, text, (6, y), cv2.FONT_HERSHEY_SIMPLEX, 0.42, (0, 0, 0), 3, cv2.LINE_AA)
+        cv2.putText(img, text, (6, y), cv2.FONT_HERSHEY_SIMPLEX, 0.42, (255, 255, 255), 1, cv2.LINE_AA)
+        y += 16
+    return img
+
+
+def run(args: argparse.Namespace) -> int:
+    from perception import PerceptionConfig, UGVSpec, perceive, stereo_preset
+
+    try:
+        left = _read_rgb(args.left)
+        right = _read_rgb(args.right)
+        calib = json.loads(Path(args.calib).read_text())
+        cfg = PerceptionConfig(arena_size_m=args.arena_size, stereo=stereo_preset(args.stereo_preset),
+                               ugv=UGVSpec(marker_id=int(args.marker_id)))
+        scene = perceive(left, right, calib, cfg)
+    except (ValueError, OSError, json.JSONDecodeError) as err:
+        print(f"stereopath perceive: error: {err}", file=sys.stderr)
+        return 2
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    np.save(out / "disparity.npy", scene.disparity_px.astype(np.float32))
+    np.save(out / "depth.npy", scene.depth_m.astype(np.float32))
+    summary = scene.to_json_dict()
+    summary["inputs"] = {"left": str(args.left), "right": str(args.right), "calib": str(args.calib)}
+    summary["not_found"] = [k for k in ("start", "goal") if summary[k] is None]
+    (out / "scene.json").write_text(json.dumps(summary, indent=2))
+    cv2.imwrite(str(out / "overlay.png"), draw_overlay(left, scene))
+    found = ", ".join(f"{k} {'found' if summary[k] is not None else 'NOT found'}" for k in ("start", "goal"))
+    print(f"perceive: {found}; stereo {scene.status['stereo']}; {scene.status['reliability']}; "
+          f"{scene.timings_s['total'] * 1000:.0f} ms -> {out}")
+    return 0

@@ -1,0 +1,543 @@
+"""The report of a sweep: ``DIR/summary.md`` and ``DIR/*.png`` from ``DIR/episodes.csv``.
+
+Statistics, per (difficulty, settings, planner, map) group, each with a 95% interval:
+
+- rates (success; pit / hill / box collision = fraction of episodes with at least one): the Wilson
+  score interval;
+- means (time to goal, path length over optimal, planning and perception compute time, BARN score):
+  the percentile bootstrap of the mean, 2000 resamples from a fixed seed (so the same rows give the
+  same summary). With one value the interval is that value.
+
+Denominators: the success rate counts every episode, a failed (error) row as a failure; the
+collision rates, compute times and BARN score count the episodes that ran (no error); time to goal
+and path length over optimal count the successful episodes.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from stereopath.bench import CSV_NAME, Job, read_rows, save_scene, scene_file, settings_slug
+
+Z95 = 1.959963984540054
+N_BOOTSTRAP = 2000
+BOOTSTRAP_SEED = 0
+SWEEP_SPEC = "sweep.json"
+
+#: the paper's computation times [s], Tables I-IV (scenes 1-4), per planner name of this project
+PAPER_TIMES_S: dict[str, tuple[float, float, float, float]] = {
+    "prm": (2.520640, 2.786833, 2.695357, 4.889430),
+    "astar": (123.036743, 124.769130, 157.781910, 109.420019),
+    "image_based": (1.720869, 1.613129, 1.873277, 3.379621),
+}
+PAPER_SCENES = ("paper_scene1", "paper_scene2", "paper_scene3", "paper_scene4")
+PAPER_IMAGE_SIZES = ("759x763", "808x814", "808x814", "1500x1500")
+
+_FLOATS = ("time_s", "path_length_m", "optimal_length_m", "barn_score", "perception_s", "planning_s",
+           "smoothing_s", "tracking_rmse_m", "tracking_max_m", "localization_rmse_m", "heading_rmse_deg",
+           "wall_s", "job_wall_s")
+_INTS = ("seed", "collisions_pit", "collisions_hill", "collisions_box", "steps")
+
+
+# --- statistics -------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Stat:
+    """An estimate with its 95% interval and the number of values behind it."""
+
+    value: float
+    lo: float
+    hi: float
+    n: int
+
+    def cell(self, digits: int = 3) -> str:
+        if self.n == 0 or not math.isfinite(self.value):
+            return "n/a"
+        return f"{self.value:.{digits}f} [{self.lo:.{digits}f}, {self.hi:.{digits}f}]"
+
+
+def wilson_interval(k: int, n: int, z: float = Z95) -> Stat:
+    """The rate k/n with its Wilson score interval (n = 0 gives NaN)."""
+    if n <= 0:
+        return Stat(math.nan, math.nan, math.nan, 0)
+    p = k / n
+    denom = 1.0 + z * z / n
+    centre = (p + z * z / (2 * n)) / denom
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
+    return Stat(p, max(0.0, centre - half), min(1.0, centre + half), n)
+
+
+def bootstrap_mean(values: Iterable[float], n_boot: int = N_BOOTSTRAP, seed: int = BOOTSTRAP_SEED,
+                   level: float = 0.95) -> Stat:
+    """The mean of the finite values with a percentile-bootstrap interval (deterministic: fixed seed)."""
+    v = np.asarray([x for x in values if x is not None and math.isfinite(x)], dtype=float)
+    n = len(v)
+    if n == 0:
+        return Stat(math.nan, math.nan, math.nan, 0)
+    mean = float(v.mean())
+    if n == 1 or np.all(v == v[0]):
+        return Stat(mean, mean, mean, n)
+    rng = np.random.default_rng(seed)
+    means = v[rng.integers(0, n, size=(n_boot, n))].mean(axis=1)
+    lo, hi = np.quantile(means, [(1 - level) / 2, 1 - (1 - level) / 2])
+    return Stat(mean, float(lo), float(hi), n)
+
+
+# --- rows ---------------------------------------------------------------------------------------------
+def _num(text: Any, kind: type) -> Any:
+    if text is None or text == "":
+        return math.nan if kind is float else 0
+    try:
+        return kind(float(text)) if kind is int else float(text)
+    except ValueError:
+        return math.nan if kind is float else 0
+
+
+def typed_row(row: dict[str, str]) -> dict[str, Any]:
+    """A CSV row with numbers as numbers and ``success`` as bool."""
+    out: dict[str, Any] = dict(row)
+    for f in _FLOATS:
+        out[f] = _num(row.get(f), float)
+    for f in _INTS:
+        out[f] = _num(row.get(f), int)
+    out["success"] = str(row.get("success", "")).strip() == "True"
+    out["error"] = row.get("error") or ""
+    out["settings"] = row.get("settings") or "{}"
+    return out
+
+
+def load_rows(csv_path: Path) -> list[dict[str, Any]]:
+    """The typed rows of an episodes.csv, sorted by (difficulty, settings, planner, map, seed)."""
+    rows = [typed_row(r) for r in read_rows(csv_path)]
+    return sorted(rows, key=lambda r: (r["difficulty"], r["settings"], r["planner"], r["map"], r["seed"]))
+
+
+GroupKey = tuple[str, str, str, str]  # difficulty, settings, planner, map
+
+#: (key, label, kind) of the summary's columns
+METRICS: tuple[tuple[str, str, str], ...] = (
+    ("success", "success", "rate"),
+    ("pit", "pit coll.", "rate"),
+    ("hill", "hill coll.", "rate"),
+    ("box", "box coll.", "rate"),
+    ("time_to_goal_s", "time to goal [s]", "mean"),
+    ("length_over_optimal", "length / optimal", "mean"),
+    ("planning_s", "planning [s]", "mean"),
+    ("perception_s", "perception [s]", "mean"),
+    ("barn_score", "BARN score", "mean"),
+)
+
+
+def group_stats(rows: Sequence[dict[str, Any]]) -> dict[str, Stat]:
+    """The summary's statistics of one group of typed rows (see the module docstring)."""
+    ran = [r for r in rows if not r["error"]]
+    ok = [r for r in ran if r["success"]]
+    out = {"success": wilson_interval(sum(r["success"] for r in rows), len(rows))}
+    for kind in ("pit", "hill", "box"):
+        out[kind] = wilson_interval(sum(r[f"collisions_{kind}"] >= 1 for r in ran), len(ran))
+    out["any_collision"] = wilson_interval(
+        sum(r["collisions_pit"] + r["collisions_hill"] + r["collisions_box"] >= 1 for r in ran), len(ran))
+    out["time_to_goal_s"] = bootstrap_mean(r["time_s"] for r in ok)
+    out["length_over_optimal"] = bootstrap_mean(
+        r["path_length_m"] / r["optimal_length_m"] for r in ok
+        if math.isfinite(r["optimal_length_m"]) and r["optimal_length_m"] > 0)
+    for f in ("planning_s", "perception_s", "barn_score"):
+        out[f] = bootstrap_mean(r[f] for r in ran)
+    return out
+
+
+def groups(rows: Sequence[dict[str, Any]]) -> dict[GroupKey, list[dict[str, Any]]]:
+    out: dict[GroupKey, list[dict[str, Any]]] = {}
+    for r in rows:
+        out.setdefault((r["difficulty"], r["settings"], r["planner"], r["map"]), []).append(r)
+    return dict(sorted(out.items()))
+
+
+def settings_label(settings: str) -> str:
+    """``"altitude_m=15.0, image_noise_std=4.0"``, or ``"preset defaults"``."""
+    d = json.loads(settings or "{}")
+    return ", ".join(f"{k}={v}" for k, v in sorted(d.items())) or "preset defaults"
+
+
+def _reason_class(reason: str) -> str:
+    return (reason or "unknown").split(":", 1)[0].strip()
+
+
+# --- summary.md ------------------------------------------------------------------------------------
+def summary_markdown(rows: Sequence[dict[str, Any]], spec: dict[str, Any] | None = None) -> str:
+    """summary.md as text (deterministic for the same rows, timing statistics aside)."""
+    lines = ["# StereoPath benchmark summary", ""]
+    n_err = sum(1 for r in rows if r["error"])
+    lines.append(f"{len(rows)} episodes ({n_err} failed with an error) from `{CSV_NAME}`.")
+    if spec and spec.get("command"):
+        lines.append(f"Command: `{spec['command']}`")
+    if spec and spec.get("machine"):
+        lines.append(f"Machine: {spec['machine']}; code: {spec.get('code_version', 'unknown')}.")
+    lines += [
+        "",
+        "Each cell: estimate [95% interval]. Rates: Wilson score interval. Means: percentile bootstrap of "
+        f"the mean ({N_BOOTSTRAP} resamples, seed {BOOTSTRAP_SEED}). Success counts every episode (an error "
+        "row is a failure); collision rates (fraction of episodes with >= 1 contact), compute times and BARN "
+        "score count the episodes that ran; time to goal and length / optimal count the successful ones. "
+        "`n` = episodes; compute times are seconds of wall-clock time in one worker process. Length / optimal "
+        "can be below 1: the optimal route is 8-connected on the true free space (up to 8% longer than a "
+        "straight line) and the goal counts as reached within its radius.",
+        "",
+    ]
+    by_group = groups(rows)
+    sections: dict[tuple[str, str], list[GroupKey]] = {}
+    for key in by_group:
+        sections.setdefault((key[0], key[1]), []).append(key)
+    header = "| planner | map | n | " + " | ".join(label for _, label, _ in METRICS) + " |"
+    rule = "|" + "---|" * (3 + len(METRICS))
+    for (difficulty, settings), keys in sections.items():
+        lines += [f"## difficulty `{difficulty}`, settings: {settings_label(settings)}", "", header, rule]
+        for key in keys:
+            st = group_stats(by_group[key])
+            cells = [st[m].cell(2 if kind == "rate" else 3) for m, _, kind in METRICS]
+            lines.append(f"| {key[2]} | {key[3]} | {len(by_group[key])} | " + " | ".join(cells) + " |")
+        lines.append("")
+        lines += ["Outcomes (episode counts by reason):", "", "| planner | map | outcomes |", "|---|---|---|"]
+        for key in keys:
+            counts: dict[str, int] = {}
+            for r in by_group[key]:
+                c = _reason_class(r.get("reason", ""))
+                counts[c] = counts.get(c, 0) + 1
+            text = ", ".join(f"{c} {n}" for c, n in sorted(counts.items(), key=lambda kv: (-kv[1], kv[0])))
+            lines.append(f"| {key[2]} | {key[3]} | {text} |")
+        lines.append("")
+    if spec and spec.get("curves"):
+        lines += robustness_markdown(rows, spec)
+    errors = [r for r in rows if r["error"]]
+    if errors:
+        lines += ["## Failed episodes (errors)", "", "| seed | planner | map | difficulty | error |",
+                  "|---|---|---|---|---|"]
+        for r in errors[:20]:
+            lines.append(f"| {r['seed']} | {r['planner']} | {r['map']} | {r['difficulty']} | "
+                         f"{r['error'][:200].replace('|', '/')} |")
+        if len(errors) > 20:
+            lines.append(f"| ... | {len(errors) - 20} more | | | |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def robustness_markdown(rows: Sequence[dict[str, Any]], spec: dict[str, Any]) -> list[str]:
+    """Success and any-collision rate against each swept setting, per planner x map."""
+    by_group = groups(rows)
+    lines = ["## Robustness", "",
+             "Success rate and any-collision rate (Wilson 95%) against one setting at a time, the others "
+             "at the base settings.", ""]
+    for field, per_difficulty in spec["curves"].items():
+        for difficulty, points in sorted(per_difficulty.items()):
+            pm = sorted({(k[2], k[3]) for k in by_group if k[0] == difficulty})
+            if not pm:
+                continue
+            lines += [f"### `{field}` ({difficulty})", "",
+                      "| value | " + " | ".join(f"{p} / {m}: success; collision" for p, m in pm) + " |",
+                      "|" + "---|" * (1 + len(pm))]
+            for value, settings in points:
+                cells = []
+                for p, m in pm:
+                    g = by_group.get((difficulty, settings, p, m))
+                    if not g:
+                        cells.append("n/a")
+                        continue
+                    st = group_stats(g)
+                    cells.append(f"{st['success'].cell(2)}; {st['any_collision'].cell(2)}")
+                shown = f"{value:g}" if isinstance(value, (int, float)) else str(value)
+                lines.append(f"| {shown} | " + " | ".join(cells) + " |")
+            lines.append("")
+    return lines
+
+
+# --- the paper's tables ------------------------------------------------------------------------------
+def paper_markdown(rows: Sequence[dict[str, Any]]) -> str:
+    """Computation time per planner per scene beside the paper's Tables I-IV, with the ratio, and the
+    success and collision figures the paper could not measure."""
+    by_group = groups(rows)
+    lines = ["# The paper's Tables I-IV beside this run", "",
+             "Paper = computation time reported by Iz & Unel (Tables I-IV, their machine and implementation). "
+             "Ours = mean planning time of the planner alone (`planning_s`, bootstrap 95%) on this machine; "
+             "ratio = paper / ours (how many times faster ours is). Perception (`perception_s`: stereo, "
+             "marker, goal, corners, maps) is also given alone and added to planning, since the paper's times "
+             "do not say whether image processing is included. Success and "
+             "collision rates (Wilson 95%) are what the paper could not measure on its four images.", ""]
+    for i, scene in enumerate(PAPER_SCENES):
+        keys = [k for k in by_group if k[0] == scene and k[1] == "{}"]
+        if not keys:
+            continue
+        lines += [f"## Scene {i + 1} (`{scene}`, {PAPER_IMAGE_SIZES[i]} px)", "",
+                  "| planner | map | n | paper [s] | ours planning [s] | ratio paper/ours | ours perception [s] "
+                  "| ours perception + planning [s] | ratio paper/(perc.+plan.) | success | pit coll. | hill coll. "
+                  "| box coll. |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+        order = {name: j for j, name in enumerate(("image_based", "prm", "astar"))}
+        for key in sorted(keys, key=lambda k: (order.get(k[2], 99), k[2], k[3])):
+            st = group_stats(by_group[key])
+            paper = PAPER_TIMES_S.get(key[2])
+            paper_t = paper[i] if paper else math.nan
+            ours = st["planning_s"].value
+            both = bootstrap_mean(r["perception_s"] + r["planning_s"] for r in by_group[key] if not r["error"])
+
+            def ratio(t: float, paper_t: float = paper_t) -> str:
+                ok = math.isfinite(paper_t) and math.isfinite(t) and t > 0
+                return f"{paper_t / t:.1f}x" if ok else "-"
+
+            lines.append(
+                f"| {key[2]} | {key[3]} | {len(by_group[key])} | "
+                + (f"{paper_t:.6f}" if math.isfinite(paper_t) else "-") + f" | {st['planning_s'].cell(4)} | "
+                + f"{ratio(ours)} | {st['perception_s'].cell(3)} | {both.cell(3)} | {ratio(both.value)} | "
+                + f"{st['success'].cell(2)} | {st['pit'].cell(2)} | {st['hill'].cell(2)} | {st['box'].cell(2)} |")
+        lines.append("")
+        times = [(group_stats(by_group[k])["planning_s"].value, k[2]) for k in keys if k[3] == "stereo"]
+        ranked = sorted(t for t in times if math.isfinite(t[0]))
+        if ranked:
+            lines.append("Fastest to slowest here (stereo map): " + " < ".join(p for _, p in ranked)
+                         + "; in the paper: image_based < prm < astar.")
+            lines.append("")
+    return "\n".join(lines)
+
+
+# --- plots -----------------------------------------------------------------------------------------------
+def _plt() -> Any:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def plot_bars(rows: Sequence[dict[str, Any]], path: Path, title: str) -> Path:
+    """One panel per summary metric: a bar per planner x map with its 95% interval."""
+    plt = _plt()
+    by_group = groups(rows)
+    planners = sorted({k[2] for k in by_group})
+    maps = sorted({k[3] for k in by_group}, key=lambda m: (m != "stereo", m))
+    stats = {(k[2], k[3]): group_stats(g) for k, g in by_group.items()}
+    fig, axes = plt.subplots(3, 3, figsize=(13, 10))
+    width = 0.8 / max(1, len(maps))
+    x = np.arange(len(planners))
+    for ax, (metric, label, kind) in zip(axes.ravel(), METRICS, strict=False):
+        for j, m in enumerate(maps):
+            vals, los, his = [], [], []
+            for p in planners:
+                st = stats.get((p, m))
+                v = st[metric].value if st else math.nan
+                vals.append(v)
+                los.append(max(0.0, v - st[metric].lo) if st and math.isfinite(v) else 0.0)
+                his.append(max(0.0, st[metric].hi - v) if st and math.isfinite(v) else 0.0)
+            ax.bar(x + (j - (len(maps) - 1) / 2) * width, np.nan_to_num(vals), width,
+                   yerr=np.array([los, his]), capsize=3, label=f"map {m}")
+        ax.set_xticks(x)
+        ax.set_xticklabels(planners, rotation=20, fontsize=8)
+        ax.set_title(label + (" (Wilson 95%)" if kind == "rate" else " (bootstrap 95%)"), fontsize=9)
+        if kind == "rate":
+            ax.set_ylim(0, 1.05)
+        ax.grid(axis="y", alpha=0.3)
+    axes.ravel()[0].legend(fontsize=8)
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
+def _truth_outlines(scene: Any, cam: Any) -> list[tuple[int, np.ndarray]]:
+    import cv2
+
+    kind = scene["kind"]
+    cell = float(scene["cell_size_m"])
+    x0, y0 = (float(v) for v in scene["origin_m"])
+    out = []
+    for code in (1, 2, 3):  # hill, pit, box
+        contours, _ = cv2.findContours((kind == code).astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+        for c in contours:
+            c = c.reshape(-1, 2).astype(float)  # (col, row)
+            if len(c) < 3:
+                continue
+            xy = np.c_[x0 + c[:, 0] * cell, y0 + c[:, 1] * cell]
+            px = cam.project(np.c_[xy, np.zeros(len(xy))])
+            out.append((code, np.vstack([px, px[:1]])))
+    return out
+
+
+def plot_paths(out_dir: Path, rows: Sequence[dict[str, Any]], difficulty: str, settings: str,
+               seed: int) -> Path | None:
+    """All planners' plans (dashed) and driven traces (solid) over the drone's left image of one
+    seed, one panel per map; the true hills (green), pits (red) and boxes (blue) outlined."""
+    from stereopath.bench import paths_file
+    from stereopath.episode import left_camera
+
+    sfile = scene_file(out_dir, difficulty, settings, seed)
+    if not sfile.exists():
+        return None
+    mine = [r for r in rows if r["difficulty"] == difficulty and r["settings"] == settings and r["seed"] == seed]
+    maps = sorted({r["map"] for r in mine}, key=lambda m: (m != "stereo", m))
+    planners = sorted({r["planner"] for r in mine})
+    tracks = {}
+    for r in mine:
+        f = paths_file(out_dir, Job(seed, r["planner"], r["map"], difficulty, settings))
+        if f.exists():
+            with np.load(f) as z:
+                tracks[(r["planner"], r["map"])] = {k: z[k] for k in z.files}
+    if not tracks:
+        return None
+    with np.load(sfile) as z:
+        scene = {k: z[k] for k in z.files}
+    cam = left_camera({"K": scene["K"], "image_size": tuple(int(v) for v in scene["image_size"]),
+                       "left_pose": scene["left_pose"]})
+    outlines = _truth_outlines(scene, cam)
+    # zoom on the terrain (the drone also sees the render background around it)
+    rows_k, cols_k = scene["kind"].shape
+    cell = float(scene["cell_size_m"])
+    x0, y0 = (float(v) for v in scene["origin_m"])
+    corners = np.array([[x0, y0, 0.0], [x0 + (cols_k - 1) * cell, y0 + (rows_k - 1) * cell, 0.0]])
+    px = cam.project(corners)
+    h, w = scene["left"].shape[:2]
+    arena_px = ((max(-0.5, px[:, 0].min() - 8), max(-0.5, px[:, 1].min() - 8)),
+                (min(w - 0.5, px[:, 0].max() + 8), min(h - 0.5, px[:, 1].max() + 8)))
+    plt = _plt()
+    colours = plt.get_cmap("tab10")
+    fig, axes = plt.subplots(1, len(maps), figsize=(6.0 * len(maps), 6.5), squeeze=False)
+    outcome = {(r["planner"], r["map"]): r for r in mine}
+    for ax, m in zip(axes[0], maps, strict=True):
+        ax.imshow(scene["left"])
+        for code, poly in outlines:
+            ax.plot(poly[:, 0], poly[:, 1], color={1: "lime", 2: "red", 3: "blue"}[code], lw=1.0, alpha=0.8)
+        for i, p in enumerate(planners):
+            t = tracks.get((p, m))
+            if t is None:
+                continue
+            colour = colours(i % 10)
+            r = outcome[(p, m)]
+            label = f"{p}: {'goal' if r['success'] else _reason_class(r.get('reason', ''))}"
+            if len(t["plan_m"]) >= 2:
+                q = cam.project(np.c_[t["plan_m"], np.zeros(len(t["plan_m"]))])
+                ax.plot(q[:, 0], q[:, 1], "--", color=colour, lw=1.2)
+            if len(t["driven_m"]) >= 2:
+                q = cam.project(np.c_[t["driven_m"], np.zeros(len(t["driven_m"]))])
+                ax.plot(q[:, 0], q[:, 1], "-", color=colour, lw=2.0, label=label)
+            else:
+                ax.plot([], [], "-", color=colour, lw=2.0, label=label)
+            if np.all(np.isfinite(t["start_m"][:2])):
+                s = cam.project(np.r_[t["start_m"][:2], 0.0][None])[0]
+                ax.plot(s[0], s[1], "s", color="white", mec="black", ms=7)
+            if np.all(np.isfinite(t["goal_m"])):
+                g = cam.project(np.r_[t["goal_m"], 0.0][None])[0]
+                ax.plot(g[0], g[1], "o", mfc="none", mec="magenta", ms=12, mew=2)
+        (u0, v0), (u1, v1) = arena_px
+        ax.set_xlim(u0, u1)
+        ax.set_ylim(v1, v0)
+        ax.set_title(f"seed {seed}, map {m} ({'depth-aware' if m == 'stereo' else 'depth-blind'})", fontsize=10)
+        ax.legend(fontsize=8, loc="upper left", framealpha=0.75)
+        ax.set_axis_off()
+    fig.suptitle(f"{difficulty}: plans (dashed) and driven traces (solid)\n"
+                 "true hills green, pits red, boxes blue", fontsize=10)
+    fig.subplots_adjust(left=0.01, right=0.99, bottom=0.01, top=0.89, wspace=0.03)
+    path = Path(out_dir) / f"paths_{difficulty}_{settings_slug(settings)}_seed{seed}.png"
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
+    return path
+
+
+def plot_robustness(rows: Sequence[dict[str, Any]], spec: dict[str, Any], out_dir: Path) -> list[Path]:
+    """Success and any-collision rate (Wilson 95% bands) against each swept setting."""
+    plt = _plt()
+    by_group = groups(rows)
+    written = []
+    for field, per_difficulty in spec.get("curves", {}).items():
+        for difficulty, points in sorted(per_difficulty.items()):
+            pm = sorted({(k[2], k[3]) for k in by_group if k[0] == difficulty})
+            if not pm:
+                continue
+            fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
+            for p, m in pm:
+                xs, st_s, st_c = [], [], []
+                for value, settings in points:
+                    g = by_group.get((difficulty, settings, p, m))
+                    if g:
+                        st = group_stats(g)
+                        xs.append(float(value))
+                        st_s.append(st["success"])
+                        st_c.append(st["any_collision"])
+                if not xs:
+                    continue
+                style = "-" if m == "stereo" else "--"
+                colour = plt.get_cmap("tab10")(sorted({q for q, _ in pm}).index(p) % 10)
+                for ax, sts in ((axes[0], st_s), (axes[1], st_c)):
+                    ax.plot(xs, [s.value for s in sts], style, marker="o", color=colour, label=f"{p} / {m}")
+                    ax.fill_between(xs, [s.lo for s in sts], [s.hi for s in sts], color=colour, alpha=0.12)
+            for ax, name in ((axes[0], "success rate"), (axes[1], "collision rate (any contact)")):
+                ax.set_xlabel(field)
+                ax.set_ylabel(name)
+                ax.set_ylim(-0.02, 1.02)
+                ax.grid(alpha=0.3)
+            axes[0].legend(fontsize=8)
+            fig.suptitle(f"{difficulty}: robustness to {field} (Wilson 95% bands)")
+            fig.tight_layout()
+            path = Path(out_dir) / f"robustness_{field}_{difficulty}.png"
+            fig.savefig(path, dpi=90)
+            plt.close(fig)
+            written.append(path)
+    return written
+
+
+def _has_paths(out_dir: Path, difficulty: str, settings: str, seed: int) -> bool:
+    from stereopath.bench import paths_file
+
+    folder = paths_file(out_dir, Job(seed, "x", "x", difficulty, settings)).parent
+    return folder.is_dir() and any(folder.glob(f"seed{int(seed)}_*.npz"))
+
+
+# --- everything ---------------------------------------------------------------------------------------
+def read_spec(out_dir: Path) -> dict[str, Any]:
+    f = Path(out_dir) / SWEEP_SPEC
+    return json.loads(f.read_text()) if f.exists() else {}
+
+
+def write_report(out_dir: Path | str, figure_seeds: int = 3, paper: bool = False,
+                 capture_scenes: bool = True) -> list[Path]:
+    """Write summary.md (and paper.md when ``paper`` or paper scenes were run) and the plots.
+
+    Path figures are drawn for the first ``figure_seeds`` seeds of each difficulty whose episodes
+    saved paths; ``capture_scenes`` resets the env on those seeds to keep their drone image (once).
+    Returns the files written.
+    """
+    out = Path(out_dir)
+    rows = load_rows(out / CSV_NAME)
+    if not rows:
+        raise ValueError(f"{out / CSV_NAME} holds no episodes yet; run the sweep first")
+    spec = read_spec(out)
+    written = []
+    summary = out / "summary.md"
+    summary.write_text(summary_markdown(rows, spec))
+    written.append(summary)
+    if paper or any(r["difficulty"] in PAPER_SCENES for r in rows):
+        pfile = out / "paper.md"
+        pfile.write_text(paper_markdown(rows))
+        written.append(pfile)
+    base = spec.get("base_settings", {})
+    sections = sorted({(r["difficulty"], r["settings"]) for r in rows})
+    for difficulty in sorted({d for d, _ in sections}):
+        sets = [s for d, s in sections if d == difficulty]
+        chosen = base.get(difficulty) if base.get(difficulty) in sets else ("{}" if "{}" in sets else sets[0])
+        sel = [r for r in rows if r["difficulty"] == difficulty and r["settings"] == chosen]
+        name = f"bars_{difficulty}" + ("" if chosen == "{}" else f"_{settings_slug(chosen)}") + ".png"
+        written.append(plot_bars(sel, out / name, f"{difficulty}, {settings_label(chosen)}: "
+                                 f"{len({r['seed'] for r in sel})} seeds"))
+        for seed in sorted({r["seed"] for r in sel})[:figure_seeds]:
+            if capture_scenes and _has_paths(out, difficulty, chosen, seed):
+                save_scene(out, difficulty, chosen, seed)
+            p = plot_paths(out, rows, difficulty, chosen, seed)
+            if p is not None:
+                written.append(p)
+    if spec.get("curves"):
+        written += plot_robustness(rows, spec, out)
+    return written

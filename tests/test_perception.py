@@ -1,0 +1,288 @@
+"""Unit tests of perception/ that need no simulator: inputs, geometry, the detectors on synthetic
+and real images, and the CLI on a pair that shows no marker and no goal."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from perception import (
+    GoalNotFoundError,
+    InsufficientDisparityError,
+    MarkerNotFoundError,
+    PerceptionConfig,
+    StereoParams,
+    UGVSpec,
+    perceive,
+)
+from perception.calibration import PixelWorldTransform, StereoCalibration
+from perception.corners import eliminate
+from perception.grid import GridSpec
+from perception.groundplane import fit_ground_plane
+from perception.lines import merge_endpoints
+from perception.markers import detect_markers, make_detector, start_pose
+from perception.noise import noise_sigma
+from perception.subpixel import refine_disparity
+from perception.traversability import traversability
+
+ROOT = Path(__file__).resolve().parents[1]
+ARUCO_DIR = ROOT.parent / "shared" / "external" / "aruco"
+
+W = H = 320
+FX = 400.0
+BASELINE = 0.5
+CAM_H = 10.0
+D_GROUND = FX * BASELINE / CAM_H  # 20 px
+
+
+def calib(**over) -> dict:
+    cal = {"fx": FX, "fy": FX, "cx": (W - 1) / 2, "cy": (H - 1) / 2, "baseline_m": BASELINE,
+           "image_size": (W, H), "camera_height_m": CAM_H}
+    cal.update(over)
+    return cal
+
+
+def textured_pair(seed: int = 0, disparity: float = D_GROUND) -> tuple[np.ndarray, np.ndarray]:
+    """A random-texture plane seen by a rectified pair with a constant (sub-pixel) disparity."""
+    rng = np.random.default_rng(seed)
+    base = cv2.resize(rng.integers(0, 256, (H // 4, (W + 64) // 4)).astype(np.float32), (W + 64, H),
+                      interpolation=cv2.INTER_CUBIC)
+    base = cv2.GaussianBlur(base, (0, 0), 1.0)
+    xs = np.arange(W, dtype=np.float32)[None, :].repeat(H, 0)
+    ys = np.arange(H, dtype=np.float32)[:, None].repeat(W, 1)
+    left = cv2.remap(base, xs + 32, ys, cv2.INTER_LINEAR)
+    right = cv2.remap(base, xs + 32 + np.float32(disparity), ys, cv2.INTER_LINEAR)
+    to_rgb = lambda a: np.repeat(np.clip(a, 0, 255).astype(np.uint8)[:, :, None], 3, axis=2)  # noqa: E731
+    return to_rgb(left), to_rgb(right)
+
+
+# --- inputs ------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("mutate, words", [
+    (lambda l, r, c: (l, r[:-1], c), "differ in size"),
+    (lambda l, r, c: (l.astype(np.float32), r, c), "dtype"),
+    (lambda l, r, c: (np.zeros((0, 0, 3), np.uint8), r, c), "empty"),
+    (lambda l, r, c: (l, r, {**c, "fx": 0.0}), "'fx'"),
+    (lambda l, r, c: (l, r, {**c, "fx": -3.0}), "'fx'"),
+    (lambda l, r, c: (l, r, {**c, "baseline_m": 0.0}), "'baseline_m'"),
+    (lambda l, r, c: (l, r, {k: v for k, v in c.items() if k != "baseline_m"}), "baseline_m"),
+    (lambda l, r, c: (l, r, {**c, "image_size": (W + 1, H)}), "image_size"),
+    (lambda l, r, c: ([[1]], r, c), "numpy array"),
+])
+def test_bad_inputs_raise_value_error_naming_the_problem(mutate, words) -> None:
+    left, right = textured_pair()
+    a, b, c = mutate(left, right, calib())
+    with pytest.raises(ValueError, match=words):
+        perceive(a, b, c)
+
+
+def test_config_validation_names_the_field() -> None:
+    with pytest.raises(ValueError, match="climbable_slope_deg"):
+        UGVSpec(climbable_slope_deg=0.0)
+    with pytest.raises(ValueError, match="block_size_px"):
+        StereoParams(block_size_px=4)
+    with pytest.raises(ValueError, match="num_disparities"):
+        StereoParams(num_disparities=20)
+    with pytest.raises(ValueError, match="arena_size_m"):
+        PerceptionConfig(arena_size_m=-1.0)
+
+
+# --- geometry --------------------------------------------------------------------------------------
+def test_transform_round_trip_and_conventions() -> None:
+    cal = StereoCalibration.from_dict(calib())
+    tr = PixelWorldTransform.from_calibration(cal, CAM_H)
+    pts = np.array([[1.0, 2.0, 0.0], [-3.0, -1.5, 0.4], [0.0, 0.0, -0.3]])
+    uv = tr.world_to_pixel(pts)
+    back = tr.pixel_to_world(uv, tr.depth_of_world(pts))
+    assert np.allclose(back, pts, atol=1e-9)
+    # image column grows with +x, row with -y; the left camera sits at x = -B/2
+    assert uv[0, 0] > cal.cx and uv[0, 1] < cal.cy
+    centre = tr.pixel_to_plane(np.array([[cal.cx, cal.cy]]), 0.0)[0]
+    assert np.allclose(centre, [-BASELINE / 2, 0.0, 0.0])
+
+
+def test_grid_follows_conventions() -> None:
+    g = GridSpec.covering(-5, 5, -5, 5, 0.0625)
+    assert g.shape == (161, 161) and g.origin_m == (-5.0, -5.0)
+    rc = g.world_to_cell(np.array([[-5.0, -5.0], [0.0, 0.0], [5.0, -5.0], [0.031, 0.032]]))
+    assert rc.tolist() == [[0, 0], [80, 80], [0, 160], [81, 80]]
+    assert np.allclose(g.cell_to_world(rc[:3]), [[-5, -5], [0, 0], [5, -5]])
+
+
+def test_ground_plane_ignores_obstacles() -> None:
+    rng = np.random.default_rng(1)
+    x, y = rng.uniform(-5, 5, 5000), rng.uniform(-5, 5, 5000)
+    z = 0.2 + 0.01 * x - 0.02 * y + rng.normal(0, 0.01, x.size)
+    z[:800] += rng.uniform(0.3, 0.7, 800)  # hills and boxes: a minority
+    gp = fit_ground_plane(x, y, z)
+    assert gp is not None
+    assert abs(gp.a - 0.2) < 0.005 and abs(gp.b - 0.01) < 0.002 and abs(gp.c + 0.02) < 0.002
+
+
+def test_noise_estimate_tracks_added_noise() -> None:
+    left, _ = textured_pair()
+    gray = cv2.cvtColor(left, cv2.COLOR_RGB2GRAY).astype(np.float64)
+    rng = np.random.default_rng(0)
+    for sigma in (4.0, 10.0):
+        noisy = np.clip(gray + rng.normal(0, sigma, gray.shape), 0, 255).astype(np.uint8)
+        assert abs(noise_sigma(noisy) - sigma) < 0.35 * sigma
+
+
+# --- stereo ------------------------------------------------------------------------------------------
+def test_subpixel_step_removes_pixel_locking() -> None:
+    left, right = textured_pair(disparity=20.3)
+    gl, gr = cv2.cvtColor(left, cv2.COLOR_RGB2GRAY), cv2.cvtColor(right, cv2.COLOR_RGB2GRAY)
+    start = np.full(gl.shape, 20.0, np.float32)  # an integer-locked estimate
+    out = refine_disparity(gl, gr, start, (11, 11), 1.0, 1, (40, 280, 60, 280))
+    d = out.disparity_px[40:280, 60:280]
+    assert np.nanmedian(np.abs(d - 20.3)) < 0.03
+
+
+def test_flat_textured_pair_gives_flat_map_and_reports_missing_start_and_goal() -> None:
+    left, right = textured_pair(disparity=D_GROUND)
+    scene = perceive(left, right, calib(), PerceptionConfig(arena_size_m=6.0))
+    assert scene.stereo_ok, scene.status
+    h = scene.height_m[scene.valid]
+    assert np.median(np.abs(h)) < 0.03
+    assert scene.start is None and "marker" in (scene.start_error or "")
+    assert scene.goal is None and scene.goal_error
+    with pytest.raises(MarkerNotFoundError):
+        scene.require_start()
+    with pytest.raises(GoalNotFoundError):
+        scene.require_goal()
+    assert scene.status["start"].startswith("not_found") and scene.status["goal"].startswith("not_found")
+    assert not scene.obstacles[20:-20, 20:-20].any()
+    assert scene.timings_s["total"] > 0 and "sgbm" in scene.timings_s
+
+
+def test_unmatchable_pair_is_a_status_not_a_crash() -> None:
+    left, _ = textured_pair(0)
+    right, _ = textured_pair(99)  # unrelated images
+    flat = np.full_like(left, 128)
+    for a, b in ((left, right), (flat, flat)):
+        scene = perceive(a, b, calib(), PerceptionConfig(arena_size_m=6.0))
+        if not scene.stereo_ok:
+            with pytest.raises(InsufficientDisparityError):
+                scene.require_stereo()
+            assert "insufficient_disparity" in scene.status["stereo"]
+        assert not scene.reliability.reliable
+    json.dumps(scene.to_json_dict())
+
+
+# --- traversability ----------------------------------------------------------------------------------
+def test_traversability_marks_hill_pit_and_box_but_not_gentle_ground() -> None:
+    cell = 0.0625
+    g = GridSpec.covering(-3, 3, -3, 3, cell)
+    xs, ys = g.centres_m()
+    rng = np.random.default_rng(3)
+    h = 0.005 * np.sin(xs) + rng.normal(0, 0.01, xs.shape)
+    r1 = np.hypot(xs + 1.5, ys)
+    h += 0.5 * np.clip((0.8 - r1) / 0.4, 0, 1)  # hill, 51 deg flanks
+    r2 = np.hypot(xs - 1.5, ys - 1.0)
+    h -= 0.5 * np.clip((0.7 - r2) / 0.35, 0, 1)  # pit
+    box = (np.abs(xs - 1.0) < 0.3) & (np.abs(ys + 1.5) < 0.3)
+    h[box] += 0.4
+    known = np.ones_like(box)
+    tm = traversability(h.astype(np.float32), known, (r1 > 1.0) & (r2 > 0.9) & ~box, known, cell, 15.0, 0.04,
+                        3.0, 0.19, 0.03, True, 0.1)
+    truth = (r1 < 0.8) | (r2 < 0.7) | box
+    recall = (tm.obstacle & truth).sum() / truth.sum()
+    precision = (tm.obstacle & truth).sum() / tm.obstacle.sum()
+    assert recall > 0.97 and precision > 0.9, (recall, precision)
+    # the flat tops of the hill and the floor of the pit are obstacles too (elevation filter)
+    assert tm.obstacle[(r1 < 0.3)].all() and tm.obstacle[(r2 < 0.3)].all()
+
+
+# --- features ------------------------------------------------------------------------------------------
+def test_endpoint_merging_and_elimination() -> None:
+    segs = np.array([[[0, 0], [10, 0]], [[10.5, 0.4], [10.5, 10]], [[30, 30], [40, 30]]], float)
+    merged, nodes, keep = merge_endpoints(segs, 1.0)
+    assert keep.all() and len(nodes) == 5
+    assert np.allclose(merged[0, 1], merged[1, 0])
+    kept = eliminate(np.array([100.0, 130.0, np.nan, 104.0]), [101.0, 160.0], 4.0)
+    assert kept.tolist() == [True, False, False, True]
+
+
+# --- markers -----------------------------------------------------------------------------------------------
+EXPECTED_IDS = {
+    "singlemarkersoriginal.jpg": {23, 40, 62, 98, 124, 203},
+    "img_00.jpg": set(range(17)), "img_02.jpg": set(range(17)), "choriginal.jpg": set(range(17)),
+    "chocclusion_original.jpg": set(range(11)) | {12, 15},
+}
+
+
+@pytest.mark.parametrize("name", sorted(EXPECTED_IDS))
+def test_real_photographs_give_exactly_the_documented_ids(name: str) -> None:
+    path = ARUCO_DIR / name
+    if not path.exists():
+        pytest.skip(f"external test data missing: {path}")
+    img = cv2.cvtColor(cv2.imread(str(path)), cv2.COLOR_BGR2RGB)
+    found = detect_markers(img, make_detector("DICT_6X6_250", subpixel=True))
+    ids = [m.marker_id for m in found]
+    assert sorted(ids) == sorted(EXPECTED_IDS[name])  # exactly these, each once
+
+
+def test_synthetic_marker_pose_and_heading() -> None:
+    cal = StereoCalibration.from_dict(calib())
+    tr = PixelWorldTransform.from_calibration(cal, CAM_H)
+    dictionary = cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_4X4_50)
+    marker = cv2.aruco.generateImageMarker(dictionary, 7, 240)
+    quad = np.full((284, 284), 255, np.uint8)
+    quad[22:262, 22:262] = marker
+    img = np.full((H, W), 140, np.uint8)
+    for yaw_deg in (0.0, 33.0, -120.0):
+        yaw = math.radians(yaw_deg)
+        centre = np.array([0.8, -0.6])
+        side = 0.9  # a 0.9 m black square 0.2 m above the ground
+        half = 0.5 * side * 284 / 240
+        fwd, left = np.array([math.cos(yaw), math.sin(yaw)]), np.array([-math.sin(yaw), math.cos(yaw)])
+        corners_w = [centre - half * fwd + half * left, centre + half * fwd + half * left,
+                     centre + half * fwd - half * left, centre - half * fwd - half * left]
+        uv = tr.world_to_pixel(np.array([[*c, 0.2] for c in corners_w])).astype(np.float32)
+        src = np.float32([[0, 0], [283, 0], [283, 283], [0, 283]])
+        warp = cv2.getPerspectiveTransform(src, uv)
+        sim = cv2.warpPerspective(quad, warp, (W, H), dst=img.copy(), borderMode=cv2.BORDER_TRANSPARENT)
+        found = detect_markers(sim, make_detector("DICT_4X4_50", True, 36.0))
+        assert [m.marker_id for m in found] == [7]
+        pose = start_pose(found[0], tr, 0.2, 0.0)
+        assert math.hypot(pose.x_m - centre[0], pose.y_m - centre[1]) < 0.02
+        assert abs(math.degrees((pose.yaw_rad - yaw + math.pi) % (2 * math.pi) - math.pi)) < 1.0
+
+
+# --- the CLI on a pair with no marker and no goal ---------------------------------------------------------
+def test_cli_on_an_ordinary_pair_writes_everything_and_says_what_is_missing(tmp_path: Path) -> None:
+    from stereopath import perceive_cmd
+
+    left, right = textured_pair(5)
+    cv2.imwrite(str(tmp_path / "l.png"), cv2.cvtColor(left, cv2.COLOR_RGB2BGR))
+    cv2.imwrite(str(tmp_path / "r.png"), cv2.cvtColor(right, cv2.COLOR_RGB2BGR))
+    (tmp_path / "calib.json").write_text(json.dumps({"fx": FX, "fy": FX, "cx": (W - 1) / 2, "cy": (H - 1) / 2,
+                                                     "baseline_m": BASELINE}))
+    import argparse
+
+    parser = argparse.ArgumentParser()
+    sub = parser.add_subparsers()
+    perceive_cmd.add_parser(sub)
+    out = tmp_path / "out"
+    args = parser.parse_args(["perceive", str(tmp_path / "l.png"), str(tmp_path / "r.png"), "--calib",
+                              str(tmp_path / "calib.json"), "--out", str(out)])
+    assert perceive_cmd.run(args) == 0
+    disp = np.load(out / "disparity.npy")
+    depth = np.load(out / "depth.npy")
+    assert disp.dtype == np.float32 and disp.shape == (H, W) and np.isnan(disp).any()
+    assert np.nanmedian(np.abs(disp - D_GROUND)) < 0.1
+    assert np.nanmedian(np.abs(depth - CAM_H)) < 0.1  # the camera height was estimated from the ground
+    scene = json.loads((out / "scene.json").read_text())
+    assert scene["start"] is None and scene["goal"] is None
+    assert set(scene["not_found"]) == {"start", "goal"}
+    assert "camera_height_estimated" in scene["reliability"]["flags"]
+    assert cv2.imread(str(out / "overlay.png")).shape == (H, W, 3)
+    # a broken calibration is an input error: exit code 2, no traceback
+    (tmp_path / "bad.json").write_text(json.dumps({"fx": -1, "fy": FX, "cx": 1, "cy": 1, "baseline_m": 1}))
+    bad = parser.parse_args(["perceive", str(tmp_path / "l.png"), str(tmp_path / "r.png"), "--calib",
+                             str(tmp_path / "bad.json"), "--out", str(out)])
+    assert perceive_cmd.run(bad) == 2
