@@ -162,7 +162,8 @@ class Agent:
 
     def _planner_options(self) -> dict[str, Any]:
         opts = dict(self.config.planner_options)
-        if self.config.planner == "prm" and "seed" not in opts:
+        sampling = self.config.planner == "prm" or self.config.planner.startswith("ompl_")
+        if sampling and "seed" not in opts:
             opts["seed"] = int(self.config.seed)
         return opts
 

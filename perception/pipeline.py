@@ -37,7 +37,7 @@ from perception import corners as corners_mod
 from perception import epipolar, lines
 from perception.calibration import PixelWorldTransform, StereoCalibration
 from perception.config import PerceptionConfig
-from perception.edges import canny_edges
+from perception.edges import canny_edges, smoothed
 from perception.goal import GoalDetection, find_goal, goal_in_world
 from perception.grid import GridSpec
 from perception.groundplane import GroundPlane, fit_ground_plane
@@ -162,12 +162,14 @@ def _monocular(left: np.ndarray, gray: np.ndarray, hsv: np.ndarray, transform: P
     f = config.features
     v0, v1, u0, u1 = roi4
     edges = np.zeros(gray.shape, bool)
-    edges[v0:v1, u0:u1] = canny_edges(gray[v0:v1, u0:u1], np.ascontiguousarray(hsv[v0:v1, u0:u1, 1]),
-                                      f.smoothing_sigma_px, f.canny_low, f.canny_high)
+    smooth = smoothed(np.ascontiguousarray(gray[v0:v1, u0:u1]), f.smoothing_sigma_px)
+    edges[v0:v1, u0:u1] = canny_edges(smooth, smoothed(np.ascontiguousarray(hsv[v0:v1, u0:u1, 1]),
+                                                       f.smoothing_sigma_px), 0.0, f.canny_low, f.canny_high)
     out["edges"] = edges
-    near = cv2.dilate(edges.astype(np.uint8), np.ones((2 * f.corner_edge_distance_px + 1,) * 2, np.uint8)) > 0
-    smooth = cv2.GaussianBlur(gray, (0, 0), f.smoothing_sigma_px) if f.smoothing_sigma_px > 0 else gray
-    out["image_corners"] = corners_mod.fast_corners(smooth, f.fast_threshold, f.max_corners, near)
+    k = 2 * f.corner_edge_distance_px + 1
+    near = cv2.dilate(edges[v0:v1, u0:u1].astype(np.uint8), np.ones((k, k), np.uint8)) > 0
+    corners_roi = corners_mod.fast_corners(smooth, f.fast_threshold, f.max_corners, near)
+    out["image_corners"] = corners_roi + np.array([u0, v0], dtype=np.float64) if len(corners_roi) else corners_roi
     out["t_features_image"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     im = config.image_map
@@ -448,8 +450,9 @@ def perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any]
     t = tick("pose", t)
 
     # the single-image map: saturated pixels minus the goal and the UGV, depth-blind onto Z = 0
-    sat = mono["saturated"] & ~_goal_disc_px(goal, shape, 1.2) & ~_ugv_disc_px(start, transform,
-                                                                               u.footprint_radius_m, shape)
+    goal_px = _goal_disc_px(goal, shape, 1.2)
+    ugv_px = _ugv_disc_px(start, transform, u.footprint_radius_m, shape)
+    sat = mono["saturated"] & ~goal_px & ~ugv_px
     image_occ = occupancy_grid(sat, transform, grid, 0.0)
     t = tick("image_map", t)
 
@@ -468,8 +471,7 @@ def perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any]
                                             disp_mask & dvalid)
     img_corners = mono["image_corners"]
     refs: list[float] = []
-    not_here = _goal_disc_px(goal, shape, 1.2) | _ugv_disc_px(start, transform, u.footprint_radius_m, shape)
-    not_here |= ~interior
+    not_here = goal_px | ugv_px | ~interior
     dvalid_s = np.zeros(shape, bool)
     dvalid_s[v0:v1, u0:u1] = cv2.medianBlur(dvalid[v0:v1, u0:u1].astype(np.uint8) * 255, 5) > 0
     if start is not None:

@@ -16,7 +16,7 @@ DEFAULT_MAPS = "stereo,image"
 DEFAULT_SEEDS = "0-9"
 PAPER_PLANNERS = "prm,astar,image_based"
 PAPER_MAPS = "stereo"
-PAPER_SEEDS = "0-4"
+PAPER_SEEDS = "0-9"
 
 #: ``--robustness``: the settings swept one at a time (the preset's value is the shared base point)
 ROBUSTNESS: dict[str, tuple[float, ...]] = {
@@ -33,7 +33,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         "bench", help="run a sweep of episodes (planners x maps x seeds) into DIR/episodes.csv, summary.md, *.png",
         description="Run every combination of planners x maps x seeds (x difficulties x settings) as headless "
         "episodes over a process pool, appending each finished episode to DIR/episodes.csv at once; the same "
-        "command again resumes (finished combinations are skipped). Then write DIR/summary.md (95%% intervals) "
+        "command again resumes (finished combinations are skipped). Then write DIR/summary.md (95% intervals) "
         "and DIR/*.png. --paper runs the paper's four scenes and prints its Tables I-IV beside ours.",
     )
     p.add_argument("--planners", default=None,
