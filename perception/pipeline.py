@@ -180,6 +180,17 @@ def _monocular(left: np.ndarray, gray: np.ndarray, hsv: np.ndarray, transform: P
     return out
 
 
+def _segments(left: np.ndarray, right: np.ndarray, drange: DisparityRange, sp: Any, roi4: tuple[int, int, int, int],
+              sigma_n: float) -> tuple[Any, float]:
+    t0 = time.perf_counter()
+    if not sp.textureless_segments:
+        return None, 0.0
+    tol = max(2.0, 1.5 * sigma_n) if sigma_n > 1.5 else 2.0
+    seg = segment_disparity(left, right, float(drange.min_disparity), float(drange.max_disparity), tol,
+                            sp.min_segment_area_px, roi4, sigma_n)
+    return seg, time.perf_counter() - t0
+
+
 def _ugv_disc_px(pose: StartPose | None, transform: PixelWorldTransform, radius_m: float, shape: tuple[int, int]
                  ) -> np.ndarray:
     mask = np.zeros(shape, np.uint8)
@@ -290,9 +301,6 @@ def perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any]
     sigma_n = noise_sigma(gray_l[v0:v1, u0:u1])
     t = tick("setup", t)
 
-    # the monocular stages need the ground's depth: with an unknown camera height they wait for stereo
-    pool = ThreadPoolExecutor(max_workers=1) if (cfg.parallel and cam_h is not None) else None
-    mono_future = pool.submit(_monocular, left, gray_l, hsv, transform, cfg, roi4) if pool else None
 
     # epipolar check and correction ---------------------------------------------------------------------
     epi = None
@@ -306,26 +314,18 @@ def perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any]
             epi = epipolar.EpipolarCheck(epi.tracks, epi.median_abs_dv_px, epi.model, True)
         t = tick("epipolar", t)
 
+    # the untextured segments and (with a known camera height) the monocular stages run on a second
+    # thread while SGBM and the sub-pixel step run here (OpenCV and numpy release the GIL)
+    pool = ThreadPoolExecutor(max_workers=1) if cfg.parallel else None
+    seg_future = pool.submit(_segments, left, right, drange, sp, roi4, sigma_n) if pool else None
+    mono_future = pool.submit(_monocular, left, gray_l, hsv, transform, cfg, roi4) \
+        if (pool is not None and cam_h is not None) else None
+    if pool is not None:
+        pool.shutdown(wait=False)  # no more work for it; its thread ends with the submitted tasks
+
     # disparity ----------------------------------------------------------------------------------------
     raw = sgbm_disparity(gray_l, gray_r, drange, sp, roi5)
     t = tick("sgbm", t)
-    seg = None
-    band = None
-    if sp.textureless_segments:
-        tol = max(2.0, 1.5 * sigma_n) if sigma_n > 1.5 else 2.0
-        seg = segment_disparity(left, right, float(drange.min_disparity), float(drange.max_disparity), tol,
-                                sp.min_segment_area_px, roi4, sigma_n)
-        d_ground = transform.fx * transform.baseline_m / max(cam_h, 1e-6) if cam_h is not None else \
-            0.5 * (drange.min_disparity + drange.max_disparity)
-        # untrusted for area matching: the band around matched segments, every pixel of a large flat
-        # region (its disparity is its neighbours', e.g. a uniform background around the arena), and
-        # a rim of flat_band_px around such a region, where the region's pixel-quantised outline
-        # dominates the matching windows
-        hw = max(sp.subpixel_window_px) // 2
-        flat_band = cv2.dilate((seg.flat & ~np.isfinite(seg.disparity_px)).astype(np.uint8),
-                               np.ones((2 * sp.flat_band_px + 1, 2 * sp.flat_band_px + 1), np.uint8)) > 0
-        band = untrusted_band(seg, d_ground, hw) | flat_band
-    t = tick("segments", t)
     min_texture = sp.min_texture + 0.5 * sigma_n * sigma_n
     if sp.subpixel:
         ref = refine_disparity(gray_l, gray_r, raw, sp.subpixel_window_px, min_texture, sp.subpixel_smoothing_px,
@@ -334,6 +334,12 @@ def perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any]
     else:
         disp, med_res = raw, float("nan")
     t = tick("subpixel", t)
+    if seg_future is not None:
+        seg, t_seg = seg_future.result()
+    else:
+        seg, t_seg = _segments(left, right, drange, sp, roi4, sigma_n)
+    timings["segments"] = t_seg
+    t = time.perf_counter()
 
     valid_px = np.isfinite(disp)
     if cam_h is None:
@@ -347,6 +353,17 @@ def perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any]
     assert grid is not None
     arena_px = _arena_pixel_mask(grid, transform, shape, 0.0)
     n_arena = max(int(arena_px.sum()), 1)
+    band = None
+    if seg is not None:
+        d_ground = transform.fx * transform.baseline_m / max(cam_h, 1e-6)
+        # untrusted for area matching: the band around matched segments, every pixel of a large flat
+        # region (its disparity is its neighbours', e.g. a uniform background around the arena), and
+        # a rim of flat_band_px around such a region, where the region's pixel-quantised outline
+        # dominates the matching windows
+        hw = max(sp.subpixel_window_px) // 2
+        flat_band = cv2.dilate((seg.flat & ~np.isfinite(seg.disparity_px)).astype(np.uint8),
+                               np.ones((2 * sp.flat_band_px + 1, 2 * sp.flat_band_px + 1), np.uint8)) > 0
+        band = untrusted_band(seg, d_ground, hw) | flat_band
     combined = disp.copy()
     if seg is not None and band is not None:
         has_seg = np.isfinite(seg.disparity_px)
@@ -412,8 +429,6 @@ def perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any]
     # the monocular half -----------------------------------------------------------------------------
     if mono_future is not None:
         mono = mono_future.result()
-        assert pool is not None
-        pool.shutdown(wait=True)
     else:
         mono = _monocular(left, gray_l, hsv, transform, cfg, roi4)
     for k in ("marker", "goal", "features_image", "image_map"):
