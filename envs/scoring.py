@@ -19,6 +19,7 @@ import numpy as np
 
 from envs.terrain import BOX, HILL, PIT, Terrain
 from planning.astar import astar_grid_kernel
+from planning.theta_star import theta_star_kernel
 
 
 def footprint_points_body(length_m: float = 0.40, width_m: float = 0.41, n: int = 5) -> np.ndarray:
@@ -31,18 +32,25 @@ def footprint_points_body(length_m: float = 0.40, width_m: float = 0.41, n: int 
 
 def geodesic_length_m(free: np.ndarray, cell_size_m: float, start_rc: tuple[int, int],
                       goal_rc: tuple[int, int]) -> float:
-    """Shortest 8-connected route length [m] through ``free`` cells (no corner cutting); inf if none.
+    """Shortest route length [m] through ``free`` cells; inf if there is none.
 
-    Evaluation only (the optimal-length reference of the score): the planning package's compiled,
-    optimal A* (``planning.astar``) on the truth's free space, which already accounts for the footprint.
+    Evaluation only (the optimal-length reference of the score), on the truth's free space, which
+    already accounts for the footprint. The route is the shorter of the planning package's optimal
+    8-connected A* and its any-angle Theta* (Nash et al. 2007), so it is not inflated by the
+    8-connected grid's up-to-8% detours.
     """
     rows, cols = free.shape
     for r, c in (start_rc, goal_rc):
         if not (0 <= r < rows and 0 <= c < cols and free[r, c]):
             return math.inf
-    path, cost_cells, _ = astar_grid_kernel(~free, int(start_rc[0]), int(start_rc[1]), int(goal_rc[0]),
-                                            int(goal_rc[1]), False)
-    return float(cost_cells) * cell_size_m if len(path) else math.inf
+    blocked = ~free
+    args = (int(start_rc[0]), int(start_rc[1]), int(goal_rc[0]), int(goal_rc[1]), False)
+    path, cost_grid, _ = astar_grid_kernel(blocked, *args)
+    if len(path) == 0:
+        return math.inf
+    path_any, cost_any, _, _ = theta_star_kernel(blocked, *args)
+    best = min(float(cost_grid), float(cost_any)) if len(path_any) else float(cost_grid)
+    return best * cell_size_m
 
 
 @dataclass
@@ -74,8 +82,9 @@ class Scorer:
         rc = terrain.world_to_cell(np.array([terrain.start_xy_m, terrain.goal_xy_m]))
         free = terrain.free_for_ugv
         assert free is not None
-        self.score = Score(optimal_length_m=geodesic_length_m(free, terrain.cell_size_m, tuple(rc[0]),
-                                                              tuple(rc[1])))
+        # the episode ends on entering the goal disc: the shortest route to its centre minus its radius
+        to_centre = geodesic_length_m(free, terrain.cell_size_m, tuple(rc[0]), tuple(rc[1]))
+        self.score = Score(optimal_length_m=max(to_centre - terrain.goal_radius_m, 0.0))
         self._inside = {"pit": False, "hill": False}
         self._touching: set[str] = set()
         self._last_xy: np.ndarray | None = None

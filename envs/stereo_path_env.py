@@ -69,7 +69,8 @@ class StereoPathEnv(gym.Env):
 
     **Score**: ``info["score"]`` at every step, cumulative: ``success``, ``time_s``, ``path_length_m``,
     ``collisions`` {pit, hill, box} (distinct entries / contacts), ``optimal_length_m`` (shortest
-    feasible route for the footprint on the truth), ``barn_score``.
+    feasible route for the footprint on the truth, to the goal disc: the any-angle route to its centre
+    minus its radius), ``barn_score``.
 
     **Reset options**: ``{"ugv_pose": (x, y, yaw)}`` puts the UGV there instead of the generated start
     (scripted scenarios and tests; the generator's feasibility guarantee then no longer applies).
