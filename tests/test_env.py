@@ -305,3 +305,26 @@ def test_render_rgb_array_shows_a_top_view():
     img = env.render()
     assert img.shape == (400, 400, 3) and img.dtype == np.uint8 and img.std() > 5
     env.close()
+
+
+def test_goal_circle_and_marker_sizes_at_the_default_altitude():
+    """The goal's pixel radius lies in the paper's Rmin..Rmax = 10..40 px; the marker has >= 2.5 px/cell."""
+    env = gym.make("StereoPath-v0")
+    _, info = env.reset(seed=0)
+    cal, ugv = info["calibration"], info["ugv"]
+    depth_m = cal["camera_height_m"]
+    radius_px = ugv["goal_radius_m"] * cal["fx"] / depth_m
+    assert 10.0 <= radius_px <= 40.0
+    marker_cell_px = ugv["marker_side_m"] / 6 * cal["fx"] / (depth_m - ugv["marker_height_m"])
+    assert marker_cell_px >= 2.5
+    # the whole arena is in view of both cameras
+    from envs.cameras import PinholeCamera
+
+    half = ugv["arena_size_m"] / 2
+    corners = np.array([[x, y, 0.0] for x in (-half, half) for y in (-half, half)])
+    for pose in (cal["left_pose"], cal["right_pose"]):
+        k = cal["K"]
+        cam = PinholeCamera(k[0, 0], k[1, 1], k[0, 2], k[1, 2], *cal["image_size"], pose)
+        uv = cam.project(corners)
+        assert np.all((uv >= 0) & (uv <= np.array(cal["image_size"]) - 1))
+    env.close()
