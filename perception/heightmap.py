@@ -21,6 +21,7 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+from numba import njit
 
 from perception.calibration import PixelWorldTransform
 from perception.grid import GridSpec
@@ -101,6 +102,62 @@ def _splat(grid: GridSpec, xw: np.ndarray, yw: np.ndarray, zw: np.ndarray, ok: n
     return cnt.reshape(rows, cols), tot.reshape(rows, cols)
 
 
+@njit(cache=True, nogil=True)
+def _splat_disparity(d: np.ndarray, drop: np.ndarray, use_drop: bool, u0: int, v0: int, k: int,
+                     fb: float, cx: float, cy: float, fx: float, fy: float, rot: np.ndarray, pos: np.ndarray,
+                     gx0: float, gy0: float, cell: float, rows: int, cols: int) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`pixel_world_points` + :func:`_splat` in one pass over the ROI's k x k blocks.
+
+    ``d`` is the ROI's disparity; pixels where ``drop`` is set count as invalid. A block's
+    disparity is the mean of its valid pixels when they are at least about half of it.
+    """
+    cnt = np.zeros(rows * cols, np.int64)
+    tot = np.zeros(rows * cols, np.float64)
+    nb_r, nb_c = d.shape[0] // k, d.shape[1] // k
+    inv_k2 = np.float32(1.0 / (k * k))
+    half = np.float32(0.5 * (k - 1))
+    for br in range(nb_r):
+        vs = np.float32(v0 + br * k) + half
+        yn = np.float32((vs - cy) / fy)
+        for bc in range(nb_c):
+            num = np.float32(0.0)
+            den = np.float32(0.0)
+            for i in range(br * k, br * k + k):
+                for j in range(bc * k, bc * k + k):
+                    dv = d[i, j]
+                    if np.isfinite(dv) and not (use_drop and drop[i, j]):
+                        num += dv
+                        den += np.float32(1.0)
+            if k > 1:
+                num *= inv_k2
+                den *= inv_k2
+                if not den > np.float32(0.49):
+                    continue
+                dd = np.float32(num / den)
+            else:
+                if den == 0.0:
+                    continue
+                dd = num
+            if not dd > 0.0:
+                continue
+            z = np.float32(fb) / dd
+            us = np.float32(u0 + bc * k) + half
+            xn = np.float32((us - cx) / fx)
+            xw = np.float32(pos[0]) + z * (np.float32(rot[0, 2]) + np.float32(rot[0, 0]) * xn
+                                           + np.float32(rot[0, 1]) * yn)
+            yw = np.float32(pos[1]) + z * (np.float32(rot[1, 2]) + np.float32(rot[1, 0]) * xn
+                                           + np.float32(rot[1, 1]) * yn)
+            zw = np.float32(pos[2]) + z * (np.float32(rot[2, 2]) + np.float32(rot[2, 0]) * xn
+                                           + np.float32(rot[2, 1]) * yn)
+            col = np.floor((xw - gx0) / cell + 0.5)
+            row = np.floor((yw - gy0) / cell + 0.5)
+            if col >= 0 and col < cols and row >= 0 and row < rows:
+                idx = int(row) * cols + int(col)
+                cnt[idx] += 1
+                tot[idx] += zw
+    return cnt.reshape(rows, cols), tot.reshape(rows, cols)
+
+
 def _fill_background(height: np.ndarray, source: np.ndarray, known: np.ndarray, max_cells: int
                      ) -> tuple[np.ndarray, np.ndarray]:
     """Fill unknown cells within ``max_cells`` of ``source`` cells with the lowest nearby source level.
@@ -140,17 +197,17 @@ def build_height_map(grid: GridSpec, transform: PixelWorldTransform, disparity_p
     in one view only.
     """
     v0, v1, u0, u1 = roi
-    textured = disparity_px
     seg_here = None
     if segment_disparity_px is not None and segment_top_px is not None:
         seg_here = np.isfinite(segment_disparity_px)
     drop = exclude_px if seg_here is None else (seg_here if exclude_px is None else (seg_here | exclude_px))
-    if drop is not None:
-        # an untextured pixel's own SGBM value, and the band around it, are not trusted
-        textured = np.full_like(disparity_px, np.nan)
-        textured[v0:v1, u0:u1] = np.where(drop[v0:v1, u0:u1], np.float32(np.nan), disparity_px[v0:v1, u0:u1])
-    xw, yw, zw, ok = pixel_world_points(transform, textured, roi, decimate)
-    cnt, tot = _splat(grid, xw, yw, zw, ok)
+    # an untextured pixel's own SGBM value, and the band around it, are not trusted
+    no_drop = np.zeros((1, 1), bool)
+    r, c = transform.rotation.astype(np.float64), transform.position_m.astype(np.float64)
+    cnt, tot = _splat_disparity(disparity_px[v0:v1, u0:u1], drop[v0:v1, u0:u1] if drop is not None else no_drop,
+                                drop is not None, u0, v0, max(int(decimate), 1), transform.fx * transform.baseline_m,
+                                transform.cx, transform.cy, transform.fx, transform.fy, r, c,
+                                float(grid.origin_m[0]), float(grid.origin_m[1]), grid.cell_size_m, *grid.shape)
     height = np.full(grid.shape, np.nan, np.float32)
     measured = cnt > 0
     height[measured] = (tot[measured] / cnt[measured]).astype(np.float32)

@@ -20,8 +20,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
+from numba import njit
 
 
 @dataclass(frozen=True)
@@ -31,12 +31,127 @@ class RefinedDisparity:
     low_texture_fraction: float  # of the ROI's valid SGBM pixels, rejected for lack of texture
 
 
-def _nan_box_mean(values: np.ndarray, valid: np.ndarray, ksize: tuple[int, int]) -> np.ndarray:
-    v = np.where(valid, values, np.float32(0.0))
-    m = valid.astype(np.float32)
-    s = cv2.boxFilter(v, -1, ksize, normalize=False, borderType=cv2.BORDER_CONSTANT)
-    c = cv2.boxFilter(m, -1, ksize, normalize=False, borderType=cv2.BORDER_CONSTANT)
-    return cv2.divide(s, np.maximum(c, np.float32(1e-6)))
+# --- compiled kernels (numba): the same formulas as OpenCV's remap / Sobel / boxFilter, fused -------
+# Borders follow OpenCV's defaults: remap BORDER_REPLICATE, Sobel and boxFilter BORDER_REFLECT_101;
+# remap's bilinear weights use its 1/32-pixel fixed-point positions (INTER_TAB_SIZE = 32).
+
+@njit(cache=True, inline="always")
+def _reflect101(i: int, n: int) -> int:
+    if n == 1:
+        return 0
+    while i < 0 or i >= n:
+        i = -i if i < 0 else 2 * n - 2 - i
+    return i
+
+
+@njit(cache=True, nogil=True)
+def _box_sum(img: np.ndarray, wx: int, wy: int) -> np.ndarray:
+    """Unnormalised wx x wy box sum (running sums in float64), BORDER_REFLECT_101."""
+    rows, cols = img.shape
+    hx, hy = wx // 2, wy // 2
+    acc = np.zeros(cols, np.float64)  # the vertical window's sum, column by column
+    for k in range(-hy, hy + 1):
+        kr = _reflect101(k, rows)
+        for c in range(cols):
+            acc[c] += img[kr, c]
+    ext = np.empty(cols + 2 * hx, np.float64)
+    out = np.empty((rows, cols), np.float32)
+    for r in range(rows):
+        if r > 0:
+            add, sub = _reflect101(r + hy, rows), _reflect101(r - hy - 1, rows)
+            for c in range(cols):
+                acc[c] += img[add, c] - img[sub, c]
+        for c in range(cols + 2 * hx):
+            ext[c] = acc[_reflect101(c - hx, cols)]
+        run = 0.0
+        for c in range(wx):
+            run += ext[c]
+        out[r, 0] = run
+        for c in range(1, cols):
+            run += ext[c + wx - 1] - ext[c - 1]
+            out[r, c] = run
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _lk_terms(lf: np.ndarray, rf: np.ndarray, d: np.ndarray, shift: int, keep: np.ndarray, use_keep: bool
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per pixel e = L - R_w, g = Sobel_x(L + R_w) / 16 (times ``keep``): returns e*g, g*g and e.
+
+    R_w(r, c) = R(r, c + shift - d(r, c)), linear along the row (positions on 1/32 px).
+    """
+    rows, cols = lf.shape
+    rcols = rf.shape[1]
+    s = np.empty((rows, cols), np.float32)
+    e = np.empty((rows, cols), np.float32)
+    for r in range(rows):
+        for c in range(cols):
+            x = np.float32(c + shift) - d[r, c]
+            q = int(np.rint(x * np.float32(32.0)))
+            ix = q >> 5
+            fx = np.float32(q & 31) * np.float32(1.0 / 32.0)
+            i0 = min(max(ix, 0), rcols - 1)
+            i1 = min(max(ix + 1, 0), rcols - 1)
+            rw = rf[r, i0] * (np.float32(1.0) - fx) + rf[r, i1] * fx
+            s[r, c] = rw + lf[r, c]
+            e[r, c] = lf[r, c] - rw
+    eg = np.empty((rows, cols), np.float32)
+    gg = np.empty((rows, cols), np.float32)
+    for r in range(rows):
+        ra, rb = _reflect101(r - 1, rows), _reflect101(r + 1, rows)
+        for c in range(cols):
+            ca = c - 1 if c > 0 else _reflect101(c - 1, cols)
+            cb = c + 1 if c < cols - 1 else _reflect101(c + 1, cols)
+            dx = ((s[ra, cb] - s[ra, ca]) + np.float32(2.0) * (s[r, cb] - s[r, ca]) + (s[rb, cb] - s[rb, ca]))
+            g = dx * np.float32(0.0625)
+            if use_keep:
+                g = g * keep[r, c]
+            eg[r, c] = e[r, c] * g
+            gg[r, c] = g * g
+    return eg, gg, e
+
+
+@njit(cache=True, nogil=True)
+def _lk_update(d: np.ndarray, sum_eg: np.ndarray, sum_gg: np.ndarray, max_step: float) -> np.ndarray:
+    """d - clip(sum_eg / sum_gg, +-max_step): one Lucas-Kanade step."""
+    rows, cols = d.shape
+    out = np.empty((rows, cols), np.float32)
+    lim = np.float32(max_step)
+    for r in range(rows):
+        for c in range(cols):
+            step = sum_eg[r, c] / max(sum_gg[r, c], np.float32(1e-6))
+            out[r, c] = d[r, c] - min(max(step, -lim), lim)
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _smooth_rows(d: np.ndarray, ok: np.ndarray, width: int, max_jump: float) -> np.ndarray:
+    """NaN where not ``ok``; else the mean of the ok values in a centred horizontal window of
+    ``width`` (nothing beyond the ends) where it is within ``max_jump`` of the pixel's own value."""
+    rows, cols = d.shape
+    h = width // 2
+    out = np.empty((rows, cols), np.float32)
+    for r in range(rows):
+        acc = 0.0
+        cnt = 0
+        for k in range(min(h, cols)):
+            if ok[r, k]:
+                acc += d[r, k]
+                cnt += 1
+        for c in range(cols):
+            add, sub = c + h, c - h - 1
+            if add < cols and ok[r, add]:
+                acc += d[r, add]
+                cnt += 1
+            if sub >= 0 and ok[r, sub]:
+                acc -= d[r, sub]
+                cnt -= 1
+            if not ok[r, c]:
+                out[r, c] = np.nan
+            else:
+                mean = np.float32(acc / cnt)
+                out[r, c] = mean if abs(mean - d[r, c]) <= max_jump else d[r, c]
+    return out
 
 
 def refine_disparity(left: np.ndarray, right: np.ndarray, disparity_px: np.ndarray, window_px: tuple[int, int],
@@ -61,30 +176,22 @@ def refine_disparity(left: np.ndarray, right: np.ndarray, disparity_px: np.ndarr
     d_in = disparity_px[a0:a1, b0:b1]
     valid = np.isfinite(d_in)
     d0 = np.where(valid, d_in, np.float32(0.0)).astype(np.float32)
-    rows, cols = lf.shape
     d_hi = float(d0.max()) if d0.size else 0.0
     rb0 = max(b0 - int(np.ceil(d_hi + max_step_px)) - 2, 0)
-    # remap reads the right image in the window [a0, a1) x [rb0, b1), in that window's coordinates
-    base_u = np.ascontiguousarray(np.broadcast_to(np.arange(b0 - rb0, b1 - rb0, dtype=np.float32), (rows, cols)))
-    map_v = np.ascontiguousarray(np.broadcast_to(np.arange(0, a1 - a0, dtype=np.float32)[:, None], (rows, cols)))
+    # the warp reads the right image in the window [a0, a1) x [rb0, b1), in that window's coordinates
     rf = np.ascontiguousarray(right[a0:a1, rb0:b1], dtype=np.float32)
     n = float(window_px[0] * window_px[1])
-    keep = None
-    if exclude_px is not None:
-        keep = (~exclude_px[a0:a1, b0:b1]).astype(np.float32)
+    use_keep = exclude_px is not None
+    keep = (~exclude_px[a0:a1, b0:b1]).astype(np.float32) if exclude_px is not None else np.ones((1, 1), np.float32)
+    wx, wy = int(window_px[0]), int(window_px[1])
     d = d0
     sum_eg = sum_gg = e = None
     for _ in range(max(1, iterations)):
-        rw = cv2.remap(rf, cv2.subtract(base_u, d), map_v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
         # the warped image's own gradient stands in for the warped gradient (d varies slowly)
-        g = cv2.Sobel(cv2.add(rw, lf), cv2.CV_32F, 1, 0, ksize=3, scale=0.0625)
-        e = cv2.subtract(lf, rw)
-        if keep is not None:
-            g = cv2.multiply(g, keep)
-        sum_eg = cv2.boxFilter(cv2.multiply(e, g), -1, window_px, normalize=False)
-        sum_gg = cv2.boxFilter(cv2.multiply(g, g), -1, window_px, normalize=False)
-        step = cv2.divide(sum_eg, np.maximum(sum_gg, np.float32(1e-6))) * np.float32(-1.0)
-        d = cv2.add(d, np.clip(step, -max_step_px, max_step_px))
+        eg, gg, e = _lk_terms(lf, rf, d, b0 - rb0, keep, use_keep)
+        sum_eg = _box_sum(eg, wx, wy)
+        sum_gg = _box_sum(gg, wx, wy)
+        d = _lk_update(d, sum_eg, sum_gg, max_step_px)
     assert sum_gg is not None and sum_eg is not None and e is not None
     low = sum_gg < np.float32(min_texture * n)
     ok = valid & ~low & (np.abs(d - d0) <= max_step_px)
@@ -92,16 +199,12 @@ def refine_disparity(left: np.ndarray, right: np.ndarray, disparity_px: np.ndarr
     if with_residual and ok.any():
         # residual left after the last update, on every 4th row (a statistic, not a map)
         sl4 = (slice(None, None, 4), slice(None))
-        sum_ee = cv2.boxFilter(cv2.multiply(e, e), -1, window_px, normalize=False)[sl4]
+        sum_ee = _box_sum(e * e, wx, wy)[sl4]
         gg, eg = np.maximum(sum_gg[sl4], np.float32(1e-6)), sum_eg[sl4]
         resid = np.sqrt(np.maximum(sum_ee - eg * eg / gg, 0.0) / gg)
         vals = resid[ok[sl4]]
         med_res = float(np.median(vals)) if vals.size else float("nan")
-    d_new = np.where(ok, d, np.float32(np.nan))
-    if smoothing_px > 1:
-        mean = _nan_box_mean(d_new, ok, (smoothing_px, 1))
-        use = ok & (np.abs(mean - d_new) <= 0.5)
-        d_new = np.where(use, mean, d_new)
+    d_new = _smooth_rows(d, ok, smoothing_px if smoothing_px > 1 else 1, 0.5)
     out = disparity_px.copy()
     inner = (slice(v0 - a0, v1 - a0), slice(u0 - b0, u1 - b0))
     out[v0:v1, u0:u1] = d_new[inner]

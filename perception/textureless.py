@@ -169,7 +169,7 @@ def _smooth_rows(values: np.ndarray) -> np.ndarray:
         return values.astype(np.float32)
     pad = np.pad(values.astype(np.float32), 2, mode="edge")
     win = np.lib.stride_tricks.sliding_window_view(pad, 5)
-    med = np.median(win, axis=1)
+    med = np.sort(win, axis=1)[:, 2]  # the median of 5 (np.median's overhead dominates here)
     pad2 = np.pad(med, 2, mode="edge")
     return np.lib.stride_tricks.sliding_window_view(pad2, 5).mean(axis=1).astype(np.float32)
 

@@ -286,3 +286,50 @@ def test_cli_on_an_ordinary_pair_writes_everything_and_says_what_is_missing(tmp_
     bad = parser.parse_args(["perceive", str(tmp_path / "l.png"), str(tmp_path / "r.png"), "--calib",
                              str(tmp_path / "bad.json"), "--out", str(out)])
     assert perceive_cmd.run(bad) == 2
+
+
+def test_compiled_lk_kernels_match_opencv() -> None:
+    """The fused sub-pixel kernels compute what OpenCV's remap / Sobel / boxFilter compute."""
+    from perception.subpixel import _box_sum, _lk_terms
+    rng = np.random.default_rng(3)
+    lf = cv2.GaussianBlur(rng.uniform(0, 255, (60, 80)).astype(np.float32), (0, 0), 1.5)
+    rf = cv2.GaussianBlur(rng.uniform(0, 255, (60, 100)).astype(np.float32), (0, 0), 1.5)
+    d = (15.0 + 3.0 * rng.random((60, 80))).astype(np.float32)
+    keep = (rng.random((60, 80)) > 0.1).astype(np.float32)
+    eg, gg, e = _lk_terms(lf, rf, d, 20, keep, True)
+    base = np.broadcast_to(np.arange(20, 100, dtype=np.float32), (60, 80)) - d
+    rows = np.ascontiguousarray(np.broadcast_to(np.arange(60, dtype=np.float32)[:, None], (60, 80)))
+    rw = cv2.remap(rf, np.ascontiguousarray(base), rows, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    g = cv2.Sobel(rw + lf, cv2.CV_32F, 1, 0, ksize=3, scale=0.0625) * keep
+    # the same bilinear warp up to OpenCV's 1/32-px position rounding, then the same products
+    slope = np.abs(cv2.Sobel(rw, cv2.CV_32F, 1, 0, ksize=1)) * 0.5
+    assert np.mean(np.abs(e - (lf - rw))) <= np.mean(slope) / 32.0
+    assert np.median(np.abs(gg - g * g) / np.maximum(g * g, 1.0)) < 0.01
+    np.testing.assert_allclose(eg * eg, e * e * gg, rtol=1e-3, atol=1e-2)  # eg = e * g, gg = g * g
+    np.testing.assert_allclose(_box_sum(gg, 11, 7), cv2.boxFilter(gg, -1, (11, 7), normalize=False),
+                               rtol=1e-4, atol=1e-1)
+
+
+def test_compiled_splat_matches_numpy_reference() -> None:
+    """The fused height-map splat puts the same samples in the same cells as the numpy steps."""
+    from perception.heightmap import _splat, _splat_disparity, pixel_world_points
+    cal = {"fx": 400.0, "fy": 400.0, "cx": 200.0, "cy": 150.0, "baseline_m": 0.3, "camera_height_m": 6.0}
+    transform = PixelWorldTransform.from_calibration(StereoCalibration.from_dict(cal), 6.0)
+    grid = GridSpec.covering(-3.0, 3.0, -2.0, 2.0, 0.0625)
+    rng = np.random.default_rng(5)
+    disp = (20.0 + rng.random((300, 400))).astype(np.float32)
+    disp[rng.random(disp.shape) < 0.2] = np.nan
+    drop = rng.random(disp.shape) < 0.1
+    roi = (10, 290, 20, 380)
+    for k in (1, 2):
+        ref_d = np.where(drop, np.float32(np.nan), disp)
+        cnt_ref, tot_ref = _splat(grid, *pixel_world_points(transform, ref_d, roi, k))
+        v0, v1, u0, u1 = roi
+        cnt, tot = _splat_disparity(disp[v0:v1, u0:u1], drop[v0:v1, u0:u1], True, u0, v0, k,
+                                    transform.fx * transform.baseline_m, transform.cx, transform.cy, transform.fx,
+                                    transform.fy, transform.rotation.astype(float), transform.position_m.astype(float),
+                                    float(grid.origin_m[0]), float(grid.origin_m[1]), grid.cell_size_m, *grid.shape)
+        assert cnt.sum() == cnt_ref.sum()
+        assert np.abs(cnt - cnt_ref).sum() <= 0.001 * cnt.sum()  # cell-boundary rounding only
+        both = (cnt == cnt_ref) & (cnt > 0)
+        np.testing.assert_allclose(tot[both] / cnt[both], tot_ref[both] / cnt_ref[both], atol=1e-4)
