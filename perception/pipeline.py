@@ -25,9 +25,10 @@ Things not found are results (``scene.status``, ``scene.start_error`` ...), neve
 from __future__ import annotations
 
 import math
+import os
 import time
 from collections.abc import Mapping
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Any
 
 import cv2
@@ -52,6 +53,15 @@ from perception.textureless import segment_disparity, untrusted_band
 from perception.traversability import TraversabilityMap, traversability
 
 _EMPTY2 = np.zeros((0, 2))
+_POOL: tuple[int, ThreadPoolExecutor] | None = None
+
+
+def _executor() -> ThreadPoolExecutor:
+    """perceive()'s second thread: one worker, started once per process (not once per call)."""
+    global _POOL
+    if _POOL is None or _POOL[0] != os.getpid():
+        _POOL = (os.getpid(), ThreadPoolExecutor(max_workers=1, thread_name_prefix="perceive"))
+    return _POOL[1]
 
 
 # --- inputs ---------------------------------------------------------------------------------------
@@ -143,21 +153,26 @@ def _disparity_range(config: PerceptionConfig, cal: StereoCalibration, transform
 
 
 # --- the monocular half (runs beside SGBM) -----------------------------------------------------
-def _monocular(left: np.ndarray, gray: np.ndarray, hsv: np.ndarray, transform: PixelWorldTransform,
-               config: PerceptionConfig, roi4: tuple[int, int, int, int]) -> dict[str, Any]:
-    out: dict[str, Any] = {}
+def _mono_marker(left: np.ndarray, gray: np.ndarray, hsv: np.ndarray, transform: PixelWorldTransform,
+                 config: PerceptionConfig, roi4: tuple[int, int, int, int]) -> dict[str, Any]:
     t0 = time.perf_counter()
     u = config.ugv
     marker, why = locate_marker(gray, transform, u.marker_id, u.marker_dictionary, u.marker_side_m,
                                 u.marker_height_m, u.marker_margin_m, True, roi4)
-    out["marker"], out["marker_reason"] = marker, why
-    out["t_marker"] = time.perf_counter() - t0
+    return {"marker": marker, "marker_reason": why, "t_marker": time.perf_counter() - t0}
+
+
+def _mono_goal(left: np.ndarray, gray: np.ndarray, hsv: np.ndarray, transform: PixelWorldTransform,
+               config: PerceptionConfig, roi4: tuple[int, int, int, int]) -> dict[str, Any]:
     t0 = time.perf_counter()
     g = config.goal
     goal, why = find_goal(left, transform, g.radius_m, g.rgb, 0.0, g.height_m, g.radius_band, g.sensitivity,
                           g.hue_tolerance_deg, g.min_saturation, g.min_fill, g.max_radius_error, roi4, hsv)
-    out["goal"], out["goal_reason"] = goal, why
-    out["t_goal"] = time.perf_counter() - t0
+    return {"goal": goal, "goal_reason": why, "t_goal": time.perf_counter() - t0}
+
+
+def _mono_features(left: np.ndarray, gray: np.ndarray, hsv: np.ndarray, transform: PixelWorldTransform,
+                   config: PerceptionConfig, roi4: tuple[int, int, int, int]) -> dict[str, Any]:
     t0 = time.perf_counter()
     f = config.features
     v0, v1, u0, u1 = roi4
@@ -165,30 +180,64 @@ def _monocular(left: np.ndarray, gray: np.ndarray, hsv: np.ndarray, transform: P
     smooth = smoothed(np.ascontiguousarray(gray[v0:v1, u0:u1]), f.smoothing_sigma_px)
     edges[v0:v1, u0:u1] = canny_edges(smooth, smoothed(np.ascontiguousarray(hsv[v0:v1, u0:u1, 1]),
                                                        f.smoothing_sigma_px), 0.0, f.canny_low, f.canny_high)
-    out["edges"] = edges
     k = 2 * f.corner_edge_distance_px + 1
     near = cv2.dilate(edges[v0:v1, u0:u1].astype(np.uint8), np.ones((k, k), np.uint8)) > 0
     corners_roi = corners_mod.fast_corners(smooth, f.fast_threshold, f.max_corners, near)
-    out["image_corners"] = corners_roi + np.array([u0, v0], dtype=np.float64) if len(corners_roi) else corners_roi
-    out["t_features_image"] = time.perf_counter() - t0
+    image_corners = corners_roi + np.array([u0, v0], dtype=np.float64) if len(corners_roi) else corners_roi
+    return {"edges": edges, "image_corners": image_corners, "t_features_image": time.perf_counter() - t0}
+
+
+def _mono_image_map(left: np.ndarray, gray: np.ndarray, hsv: np.ndarray, transform: PixelWorldTransform,
+                    config: PerceptionConfig, roi4: tuple[int, int, int, int]) -> dict[str, Any]:
     t0 = time.perf_counter()
     im = config.image_map
+    v0, v1, u0, u1 = roi4
     sat = np.zeros(gray.shape, bool)
     sat[v0:v1, u0:u1] = saturated_mask(hsv[v0:v1, u0:u1], im.min_saturation, im.min_value, im.min_blob_area_px)
-    out["saturated"] = sat
-    out["t_image_map"] = time.perf_counter() - t0
+    return {"saturated": sat, "t_image_map": time.perf_counter() - t0}
+
+
+_MONO_PARTS = (_mono_marker, _mono_goal, _mono_features, _mono_image_map)
+
+
+def _monocular(left: np.ndarray, gray: np.ndarray, hsv: np.ndarray, transform: PixelWorldTransform,
+               config: PerceptionConfig, roi4: tuple[int, int, int, int]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for part in _MONO_PARTS:
+        out.update(part(left, gray, hsv, transform, config, roi4))
     return out
 
 
+def _result(future: Future[Any], fn: Any, *args: Any) -> Any:
+    """``future``'s result; if the pool has not started it yet, it is cancelled and run here instead
+    (the calling thread would only wait for it otherwise)."""
+    if future.cancel():
+        return fn(*args)
+    return future.result()
+
+
+def _seg_band(seg: Any, sp: Any, d_ground: float) -> np.ndarray:
+    """Pixels not trusted for area matching: the band around matched segments, every pixel of a
+    large flat region (its disparity is its neighbours', e.g. a uniform background around the
+    arena), and a rim of flat_band_px around such a region, where the region's pixel-quantised
+    outline dominates the matching windows."""
+    hw = max(sp.subpixel_window_px) // 2
+    flat_band = cv2.dilate((seg.flat & ~np.isfinite(seg.disparity_px)).astype(np.uint8),
+                           np.ones((2 * sp.flat_band_px + 1, 2 * sp.flat_band_px + 1), np.uint8)) > 0
+    return untrusted_band(seg, d_ground, hw) | flat_band
+
+
 def _segments(left: np.ndarray, right: np.ndarray, drange: DisparityRange, sp: Any, roi4: tuple[int, int, int, int],
-              sigma_n: float) -> tuple[Any, float]:
+              sigma_n: float, d_ground: float | None = None) -> tuple[Any, float, np.ndarray | None]:
+    """Untextured segments (and, with ``d_ground`` known, their untrusted band), and the time taken."""
     t0 = time.perf_counter()
     if not sp.textureless_segments:
-        return None, 0.0
+        return None, 0.0, None
     tol = max(2.0, 1.5 * sigma_n) if sigma_n > 1.5 else 2.0
     seg = segment_disparity(left, right, float(drange.min_disparity), float(drange.max_disparity), tol,
                             sp.min_segment_area_px, roi4, sigma_n)
-    return seg, time.perf_counter() - t0
+    band = _seg_band(seg, sp, d_ground) if d_ground is not None else None
+    return seg, time.perf_counter() - t0, band
 
 
 def _ugv_disc_px(pose: StartPose | None, transform: PixelWorldTransform, radius_m: float, shape: tuple[int, int]
@@ -315,13 +364,16 @@ def perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any]
         t = tick("epipolar", t)
 
     # the untextured segments and (with a known camera height) the monocular stages run on a second
-    # thread while SGBM and the sub-pixel step run here (OpenCV and numpy release the GIL)
-    pool = ThreadPoolExecutor(max_workers=1) if cfg.parallel else None
-    seg_future = pool.submit(_segments, left, right, drange, sp, roi4, sigma_n) if pool else None
-    mono_future = pool.submit(_monocular, left, gray_l, hsv, transform, cfg, roi4) \
+    # thread while SGBM and the sub-pixel step run here (OpenCV and numpy release the GIL); the
+    # segments' task also derives their untrusted band, off this thread's critical path
+    pool = _executor() if cfg.parallel else None
+    d_ground_known = transform.fx * transform.baseline_m / max(cam_h, 1e-6) if cam_h is not None else None
+    seg_args = (left, right, drange, sp, roi4, sigma_n, d_ground_known)
+    seg_future = pool.submit(_segments, *seg_args) if pool else None
+    mono_args = (left, gray_l, hsv, transform, cfg, roi4)
+    mono_futures = [pool.submit(part, *mono_args) for part in _MONO_PARTS] \
         if (pool is not None and cam_h is not None) else None
-    if pool is not None:
-        pool.shutdown(wait=False)  # no more work for it; its thread ends with the submitted tasks
+    t = tick("setup", t)
 
     # disparity ----------------------------------------------------------------------------------------
     raw = sgbm_disparity(gray_l, gray_r, drange, sp, roi5)
@@ -335,15 +387,14 @@ def perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any]
         disp, med_res = raw, float("nan")
     t = tick("subpixel", t)
     if seg_future is not None:
-        seg, t_seg = seg_future.result()
+        seg, t_seg, band_seg = _result(seg_future, _segments, *seg_args)
     else:
-        seg, t_seg = _segments(left, right, drange, sp, roi4, sigma_n)
+        seg, t_seg, band_seg = _segments(*seg_args)
     timings["segments"] = t_seg
-    t = time.perf_counter()
+    t = tick("wait_segments", t)
 
-    valid_px = np.isfinite(disp)
     if cam_h is None:
-        vals = disp[valid_px]
+        vals = disp[np.isfinite(disp)]
         if vals.size < 100:
             cam_h = 1.0
         else:
@@ -355,19 +406,13 @@ def perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any]
     n_arena = max(int(arena_px.sum()), 1)
     band = None
     if seg is not None:
-        d_ground = transform.fx * transform.baseline_m / max(cam_h, 1e-6)
-        # untrusted for area matching: the band around matched segments, every pixel of a large flat
-        # region (its disparity is its neighbours', e.g. a uniform background around the arena), and
-        # a rim of flat_band_px around such a region, where the region's pixel-quantised outline
-        # dominates the matching windows
-        hw = max(sp.subpixel_window_px) // 2
-        flat_band = cv2.dilate((seg.flat & ~np.isfinite(seg.disparity_px)).astype(np.uint8),
-                               np.ones((2 * sp.flat_band_px + 1, 2 * sp.flat_band_px + 1), np.uint8)) > 0
-        band = untrusted_band(seg, d_ground, hw) | flat_band
-    combined = disp.copy()
+        band = band_seg if band_seg is not None else \
+            _seg_band(seg, sp, transform.fx * transform.baseline_m / max(cam_h, 1e-6))
     if seg is not None and band is not None:
         has_seg = np.isfinite(seg.disparity_px)
         combined = np.where(has_seg, seg.disparity_px, np.where(band, np.float32(np.nan), disp)).astype(np.float32)
+    else:
+        combined = disp.copy()
 
     valid_fraction = float((np.isfinite(combined) & arena_px).sum()) / n_arena
 
@@ -427,13 +472,15 @@ def perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any]
     t = tick("traversability", t)
 
     # the monocular half -----------------------------------------------------------------------------
-    if mono_future is not None:
-        mono = mono_future.result()
+    if mono_futures is not None:
+        mono = {}
+        for fut in mono_futures:
+            mono.update(fut.result())
     else:
-        mono = _monocular(left, gray_l, hsv, transform, cfg, roi4)
+        mono = _monocular(*mono_args)
     for k in ("marker", "goal", "features_image", "image_map"):
         timings[k] = timings.get(k, 0.0) + mono[f"t_{k}"]
-    t = time.perf_counter()
+    t = tick("wait_monocular", t)
 
     u = cfg.ugv
     marker: MarkerDetection | None = mono["marker"]
@@ -527,8 +574,9 @@ def perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any]
     disp_edges &= interior
     origin = np.array([u0, v0], dtype=np.float64)
     allowed = ~not_here[v0:v1, u0:u1]
-    seg_img = lines.hough_segments(mono["edges"][v0:v1, u0:u1] & allowed, f.hough_threshold, width_px, width_px,
-                                   f.max_segment_length_factor * length_px, f.max_segments) + origin
+    hough_args = (mono["edges"][v0:v1, u0:u1] & allowed, f.hough_threshold, width_px, width_px,
+                  f.max_segment_length_factor * length_px, f.max_segments)
+    seg_img = lines.hough_segments(*hough_args) + origin
     seg_dsp = lines.hough_segments(disp_edges[v0:v1, u0:u1] & allowed, f.hough_threshold, width_px, width_px,
                                    f.max_segment_length_factor * length_px, f.max_segments) + origin
     all_segs = np.concatenate([seg_img, seg_dsp], axis=0) if len(seg_img) + len(seg_dsp) else np.zeros((0, 2, 2))
@@ -580,6 +628,7 @@ def perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any]
     depth = np.full(shape, np.nan, np.float32)
     with np.errstate(divide="ignore", invalid="ignore"):
         depth[v0:v1, u0:u1] = np.float32(transform.fx * transform.baseline_m) / combined[v0:v1, u0:u1]
+    t = tick("reliability", t)
     timings["total"] = time.perf_counter() - t_all
 
     return SceneModel(grid, hm.height_m, hm.measured, hm.silhouette, hm.filled, obstacles, tmap, image_occ,

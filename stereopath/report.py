@@ -185,9 +185,9 @@ def summary_markdown(rows: Sequence[dict[str, Any]], spec: dict[str, Any] | None
         f"the mean ({N_BOOTSTRAP} resamples, seed {BOOTSTRAP_SEED}). Success counts every episode (an error "
         "row is a failure); collision rates (fraction of episodes with >= 1 contact), compute times and BARN "
         "score count the episodes that ran; time to goal and length / optimal count the successful ones. "
-        "`n` = episodes; compute times are seconds of wall-clock time in one worker process. Length / optimal "
-        "can be below 1: the optimal route is 8-connected on the true free space (up to 8% longer than a "
-        "straight line) and the goal counts as reached within its radius.",
+        "`n` = episodes; compute times are seconds of wall-clock time in one worker process. Optimal = the "
+        "env's `optimal_length_m`: the shortest route (A*/Theta*) for the footprint on the true free space "
+        "to the goal disc.",
         "",
     ]
     by_group = groups(rows)
