@@ -245,7 +245,9 @@ def write_outputs(metrics: dict[str, Any], rec: EpisodeRecord, out_dir: Path, vi
     out_dir.mkdir(parents=True, exist_ok=True)
     written = []
     mpath = out_dir / "metrics.json"
-    mpath.write_text(json.dumps(metrics, indent=2, allow_nan=True))
+    # strict JSON: a figure that does not exist for this run (e.g. no trajectory) is null, not NaN
+    clean = {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in metrics.items()}
+    mpath.write_text(json.dumps(clean, indent=2, allow_nan=False))
     written.append(mpath)
     opath = out_dir / "overlay.png"
     cv2.imwrite(str(opath), draw_overlay(rec))

@@ -117,3 +117,21 @@ def test_agent_reports_perception_failure_as_a_status():
     env.close()
     assert not status.ok and status.reason.startswith("perception_failed")
     assert np.array_equal(agent.act(obs), np.zeros(2, np.float32))
+
+
+def test_episode_command_writes_metrics_and_pictures(tmp_path):
+    import json
+
+    from stereopath.cli import main
+
+    out = tmp_path / "run"
+    assert main(["episode", "--seed", "0", "--planner", "astar", "--map", "stereo", "--out", str(out)]) == 0
+    metrics = json.loads((out / "metrics.json").read_text())  # strict JSON (no NaN)
+    for key in ("seed", "planner", "map", "success", "reason", "time_s", "path_length_m", "optimal_length_m",
+                "barn_score", "collisions", "perception_s", "planning_s", "tracking_rmse_m", "localization_rmse_m"):
+        assert key in metrics, key
+    assert set(metrics["collisions"]) == {"pit", "hill", "box"}
+    assert metrics["seed"] == 0 and metrics["planner"] == "astar" and metrics["map"] == "stereo"
+    for name in ("overlay.png", "trajectory.png"):
+        data = (out / name).read_bytes()
+        assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000
