@@ -116,6 +116,9 @@ class StereoPathEnv(gym.Env):
         self.action_space = spaces.Box(-lim, lim, (2,), np.float32)
         self._terrain: Terrain | None = None
         self._rig: StereoRig | None = None
+        # the drone's own marker tracker (places the tracking window; never sees the true pose)
+        self._aruco = cv2.aruco.ArucoDetector(cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_4X4_50),
+                                              cv2.aruco.DetectorParameters())
 
     # --- Gymnasium API ---------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[dict, dict]:
@@ -264,7 +267,7 @@ class StereoPathEnv(gym.Env):
         if self._terrain is None or self._sim is None:
             raise RuntimeError("call reset() first")
         t = self._terrain
-        t.ugv_pose = self._sim.ugv_pose()  # type: ignore[attr-defined]
+        t.ugv_pose = self._sim.ugv_pose()
         return t
 
     @property
@@ -306,9 +309,6 @@ class StereoPathEnv(gym.Env):
 
     def _detect_marker_px(self, img: np.ndarray) -> np.ndarray | None:
         """The drone-side tracker: centre of the UGV's marker in ``img`` (pixels), or None."""
-        if not hasattr(self, "_aruco"):
-            dictionary = cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_4X4_50)
-            self._aruco = cv2.aruco.ArucoDetector(dictionary, cv2.aruco.DetectorParameters())
         corners, ids, _ = self._aruco.detectMarkers(img)
         if ids is None or len(corners) == 0:
             return None
@@ -317,11 +317,17 @@ class StereoPathEnv(gym.Env):
                 return c.reshape(4, 2).mean(axis=0)
         return None
 
-    def _crop(self, img: np.ndarray, center_px: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _roi_origin(self, center_px: np.ndarray) -> tuple[int, int]:
+        """(u0, v0) of the tracking window centred on ``center_px``, kept on the sensor."""
         cfg = self.config
         r = cfg.tracking_roi_px
         u0 = int(np.clip(round(center_px[0] - r / 2), 0, cfg.image_width_px - r))
         v0 = int(np.clip(round(center_px[1] - r / 2), 0, cfg.image_height_px - r))
+        return u0, v0
+
+    def _crop(self, img: np.ndarray, center_px: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        r = self.config.tracking_roi_px
+        u0, v0 = self._roi_origin(center_px)
         return np.ascontiguousarray(img[v0:v0 + r, u0:u0 + r]), np.array([u0, v0], np.int32)
 
     def _update_tracking(self) -> None:
@@ -337,8 +343,7 @@ class StereoPathEnv(gym.Env):
             img, origin = self._crop(full, self._roi_center)
         else:
             r = cfg.tracking_roi_px
-            u0 = int(np.clip(round(self._roi_center[0] - r / 2), 0, cfg.image_width_px - r))
-            v0 = int(np.clip(round(self._roi_center[1] - r / 2), 0, cfg.image_height_px - r))
+            u0, v0 = self._roi_origin(self._roi_center)
             img = self._noisy(self._sim.render(self._rig.left.crop(u0, v0, r, r)), rng)
             origin = np.array([u0, v0], np.int32)
             found = self._detect_marker_px(img)

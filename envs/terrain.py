@@ -74,6 +74,7 @@ class Terrain:
     reliefs: list[Relief] = field(default_factory=list)
     distractors: list[Disc] = field(default_factory=list)
     free_for_ugv: np.ndarray | None = None  # bool: obstacle-free at the UGV footprint (+ margin)
+    ugv_pose: np.ndarray | None = None  # (x, y, z, roll, pitch, yaw), filled in by the env's ground_truth()
 
     @property
     def shape(self) -> tuple[int, int]:
