@@ -20,16 +20,7 @@ import gymnasium as gym
 import numpy as np
 
 import envs  # noqa: F401  (registers StereoPath-v0)
-from perception import GoalParams, PerceptionConfig, UGVSpec, perceive
-
-
-def _config(info: dict) -> PerceptionConfig:
-    u = info["ugv"]
-    spec = UGVSpec(footprint_radius_m=u["footprint_radius_m"], length_m=u["length_m"], width_m=u["width_m"],
-                   climbable_slope_deg=u["climbable_slope_deg"], climbable_step_m=u["climbable_step_m"],
-                   marker_id=int(u["marker_id"]), marker_side_m=u["marker_side_m"],
-                   marker_height_m=u["marker_height_m"])
-    return PerceptionConfig(arena_size_m=u["arena_size_m"], ugv=spec, goal=GoalParams(radius_m=u["goal_radius_m"]))
+from perception import PerceptionConfig, perceive
 
 
 def main() -> None:
@@ -43,7 +34,7 @@ def main() -> None:
     pairs = []
     for seed in range(args.seeds):
         obs, info = env.reset(seed=seed)
-        pairs.append((obs["left"], obs["right"], info["calibration"], _config(info)))
+        pairs.append((obs["left"], obs["right"], info["calibration"], PerceptionConfig.from_ugv_info(info["ugv"])))
     env.close()
 
     stage_times: dict[str, list[float]] = {}

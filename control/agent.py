@@ -150,15 +150,9 @@ class Agent:
         return status
 
     def _perception_config(self) -> Any:
-        from perception.config import GoalParams, PerceptionConfig, UGVSpec
+        from perception.config import PerceptionConfig
 
-        u = self.ugv
-        spec = UGVSpec(footprint_radius_m=float(u["footprint_radius_m"]), length_m=float(u["length_m"]),
-                       width_m=float(u["width_m"]), climbable_slope_deg=float(u["climbable_slope_deg"]),
-                       climbable_step_m=float(u["climbable_step_m"]), marker_id=int(u["marker_id"]),
-                       marker_side_m=float(u["marker_side_m"]), marker_height_m=float(u["marker_height_m"]))
-        return PerceptionConfig(arena_size_m=float(u["arena_size_m"]), ugv=spec,
-                                goal=GoalParams(radius_m=float(u["goal_radius_m"])))
+        return PerceptionConfig.from_ugv_info(self.ugv)
 
     def _planner_options(self) -> dict[str, Any]:
         opts = dict(self.config.planner_options)

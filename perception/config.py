@@ -11,6 +11,7 @@ A value out of range raises ``ValueError`` naming the field and the allowed rang
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -293,27 +294,19 @@ class PerceptionConfig:
         _num("max_residual_ratio", self.max_residual_ratio, 0.01, 100.0)
 
     @classmethod
-    def from_env_config(cls, env_config: Any, **overrides: Any) -> PerceptionConfig:
-        """Take the documented capability and scene sizes from an env config (duck-typed).
+    def from_ugv_info(cls, ugv: Mapping[str, Any], **overrides: Any) -> PerceptionConfig:
+        """The config for a UGV's spec sheet as the env hands it out (``info["ugv"]``).
 
-        Reads ``arena_size_m``, ``goal_radius_m``, ``ugv_climbable_slope_deg``,
-        ``ugv_climbable_step_m`` and ``ugv_marker_id`` when present; everything else keeps its
-        default. This is the UGV's spec sheet and the arena's size, not ground truth of a scene.
+        Reads the documented capability (footprint, size, climbable slope and step), the marker
+        (id, side, height) and the scene sizes (arena, goal radius): a spec sheet, not the ground
+        truth of a scene. ``overrides`` replace top-level fields.
         """
-        ugv_kw: dict[str, Any] = {}
-        for src, dst in (("ugv_climbable_slope_deg", "climbable_slope_deg"),
-                         ("ugv_climbable_step_m", "climbable_step_m"),
-                         ("ugv_marker_id", "marker_id"),
-                         ("ugv_footprint_radius_m", "footprint_radius_m"),
-                         ("ugv_marker_height_m", "marker_height_m")):
-            if hasattr(env_config, src):
-                value = getattr(env_config, src)
-                ugv_kw[dst] = int(value) if dst == "marker_id" else float(value)
-        kw: dict[str, Any] = {"ugv": UGVSpec(**ugv_kw)}
-        if hasattr(env_config, "arena_size_m"):
-            kw["arena_size_m"] = float(env_config.arena_size_m)
-        if hasattr(env_config, "goal_radius_m"):
-            kw["goal"] = GoalParams(radius_m=float(env_config.goal_radius_m))
+        spec = UGVSpec(footprint_radius_m=float(ugv["footprint_radius_m"]), length_m=float(ugv["length_m"]),
+                       width_m=float(ugv["width_m"]), climbable_slope_deg=float(ugv["climbable_slope_deg"]),
+                       climbable_step_m=float(ugv["climbable_step_m"]), marker_id=int(ugv["marker_id"]),
+                       marker_side_m=float(ugv["marker_side_m"]), marker_height_m=float(ugv["marker_height_m"]))
+        kw: dict[str, Any] = {"arena_size_m": float(ugv["arena_size_m"]), "ugv": spec,
+                              "goal": GoalParams(radius_m=float(ugv["goal_radius_m"]))}
         kw.update(overrides)
         return cls(**kw)
 

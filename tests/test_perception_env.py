@@ -24,8 +24,7 @@ gym = pytest.importorskip("gymnasium")
 envs = pytest.importorskip("envs")
 pytest.importorskip("envs.stereo_path_env")
 
-from perception import PerceptionConfig, UGVSpec, perceive  # noqa: E402
-from perception.config import GoalParams  # noqa: E402
+from perception import PerceptionConfig, perceive  # noqa: E402
 
 N_SEEDS = 100  # start / goal detection
 N_FULL = 24  # height map, traversability, single-image map
@@ -55,12 +54,7 @@ class Record:
 
 
 def config_from_info(info: dict) -> PerceptionConfig:
-    u = info["ugv"]
-    spec = UGVSpec(footprint_radius_m=u["footprint_radius_m"], length_m=u["length_m"], width_m=u["width_m"],
-                   climbable_slope_deg=u["climbable_slope_deg"], climbable_step_m=u["climbable_step_m"],
-                   marker_id=int(u["marker_id"]), marker_side_m=u["marker_side_m"],
-                   marker_height_m=u["marker_height_m"])
-    return PerceptionConfig(arena_size_m=u["arena_size_m"], ugv=spec, goal=GoalParams(radius_m=u["goal_radius_m"]))
+    return PerceptionConfig.from_ugv_info(info["ugv"])
 
 
 def true_surface(terrain, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
