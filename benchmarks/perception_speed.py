@@ -2,9 +2,15 @@
 
 Target (issue "Perception"): the whole of ``perceive`` at most 80 ms median on the 2-core machine
 (the paper's whole pipeline took 1.6 to 3.4 s). Stages are timed inside ``perceive``
-(``scene.timings_s``); "total" is the wall time of the call.
+(``scene.timings_s``; stages on the second thread overlap the others, so their sum exceeds the
+wall time); "total" is the wall time of the call. Also printed per call: CPU time, page faults.
+
+``--compare-runtime`` runs the benchmark in fresh processes, alternating, with perception's two
+process-level settings (perception/runtime.py) on and off, and prints them side by side: they are
+process-wide, so they cannot be compared inside one process.
 
     python benchmarks/perception_speed.py [--repeats 30] [--seeds 3] [--json PATH]
+    python benchmarks/perception_speed.py --compare-runtime [--rounds 3] [--repeats 10]
 """
 
 from __future__ import annotations
@@ -12,8 +18,13 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import statistics
+import subprocess
+import sys
+import tempfile
 import time
+from typing import Any
 
 import cv2
 import gymnasium as gym
@@ -22,19 +33,18 @@ import numpy as np
 import envs  # noqa: F401  (registers StereoPath-v0)
 from perception import PerceptionConfig, perceive
 
+# process-level settings compared by --compare-runtime: (retain_freed_memory, opencv_threads)
+VARIANTS = {"defaults": (True, 1), "no_retain": (False, 1), "no_runtime_tuning": (False, None)}
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--repeats", type=int, default=30, help="timed calls per scene (after 3 warm-up calls)")
-    ap.add_argument("--seeds", type=int, default=3, help="scenes (env seeds 0..N-1)")
-    ap.add_argument("--json", type=str, default=None, help="also write the figures as one JSON object")
-    args = ap.parse_args()
 
+def measure(seeds: int, repeats: int, variant: str) -> dict[str, Any]:
+    retain, threads = VARIANTS[variant]
     env = gym.make("StereoPath-v0")
     pairs = []
-    for seed in range(args.seeds):
+    for seed in range(seeds):
         obs, info = env.reset(seed=seed)
-        pairs.append((obs["left"], obs["right"], info["calibration"], PerceptionConfig.from_ugv_info(info["ugv"])))
+        cfg = PerceptionConfig.from_ugv_info(info["ugv"], retain_freed_memory=retain, opencv_threads=threads)
+        pairs.append((obs["left"], obs["right"], info["calibration"], cfg))
     env.close()
 
     stage_times: dict[str, list[float]] = {}
@@ -42,36 +52,92 @@ def main() -> None:
     for left, right, cal, cfg in pairs:
         for _ in range(3):
             perceive(left, right, cal, cfg)
-        for _ in range(args.repeats):
+    r0 = resource.getrusage(resource.RUSAGE_SELF)
+    for left, right, cal, cfg in pairs:
+        for _ in range(repeats):
             t0 = time.perf_counter()
             scene = perceive(left, right, cal, cfg)
             totals.append(time.perf_counter() - t0)
             for k, v in scene.timings_s.items():
                 if k != "total":
                     stage_times.setdefault(k, []).append(v)
+    r1 = resource.getrusage(resource.RUSAGE_SELF)
+    n = len(totals)
 
     def ms(values: list[float], q: float) -> float:
         return float(np.percentile(values, q) * 1000.0)
 
-    rows = [(k, ms(v, 50), ms(v, 90)) for k, v in stage_times.items()]
-    rows.sort(key=lambda r: -r[1])
+    rows = sorted(((k, ms(v, 50), ms(v, 90)) for k, v in stage_times.items()), key=lambda r: -r[1])
+    return {"variant": variant, "scenes": len(pairs), "repeats": repeats, "cpus": os.cpu_count(),
+            "load_1min": os.getloadavg()[0], "opencv_threads_outside": cv2.getNumThreads(),
+            "stages_ms": {name: {"median": med, "p90": p90} for name, med, p90 in rows},
+            "total_ms": {"median": ms(totals, 50), "p90": ms(totals, 90), "min": min(totals) * 1000.0,
+                         "mean": statistics.fmean(totals) * 1000.0},
+            "per_call": {"user_ms": (r1.ru_utime - r0.ru_utime) / n * 1000.0,
+                         "sys_ms": (r1.ru_stime - r0.ru_stime) / n * 1000.0,
+                         "page_faults": (r1.ru_minflt - r0.ru_minflt) / n},
+            "target_ms": 80.0, "target_met": ms(totals, 50) <= 80.0}
+
+
+def report(out: dict[str, Any]) -> None:
+    rows = [(k, v["median"], v["p90"]) for k, v in out["stages_ms"].items()]
     width = max(len(r[0]) for r in rows + [("total (wall)", 0, 0)])
-    print(f"perception speed: {len(pairs)} scene(s) x {args.repeats} calls, 800x800, "
-          f"cv2 threads {cv2.getNumThreads()}, {os.cpu_count()} CPUs, load {os.getloadavg()[0]:.2f}")
+    print(f"perception speed: {out['scenes']} scene(s) x {out['repeats']} calls, 800x800, {out['cpus']} CPUs, "
+          f"load {out['load_1min']:.2f}, settings {out['variant']} {VARIANTS[out['variant']]}")
     print(f"{'stage':<{width}}  {'median ms':>9}  {'p90 ms':>7}")
     for name, med, p90 in rows:
         print(f"{name:<{width}}  {med:9.1f}  {p90:7.1f}")
-    print(f"{'sum of stages':<{width}}  {sum(r[1] for r in rows):9.1f}")
-    total_med, total_p90 = ms(totals, 50), ms(totals, 90)
-    print(f"{'total (wall)':<{width}}  {total_med:9.1f}  {total_p90:7.1f}   target <= 80 ms median: "
-          f"{'met' if total_med <= 80.0 else 'NOT met'}")
+    pc = out["per_call"]
+    print(f"per call: CPU {pc['user_ms']:.1f} ms user + {pc['sys_ms']:.1f} ms system, "
+          f"{pc['page_faults']:.0f} page faults")
+    t = out["total_ms"]
+    print(f"{'total (wall)':<{width}}  {t['median']:9.1f}  {t['p90']:7.1f}   target <= 80 ms median: "
+          f"{'met' if out['target_met'] else 'NOT met'}")
+
+
+def compare(rounds: int, seeds: int, repeats: int) -> None:
+    results: dict[str, list[dict[str, Any]]] = {v: [] for v in VARIANTS}
+    with tempfile.TemporaryDirectory() as tmp:
+        for r in range(rounds):
+            order = list(VARIANTS) if r % 2 == 0 else list(reversed(VARIANTS))
+            for variant in order:
+                path = os.path.join(tmp, f"{variant}-{r}.json")
+                subprocess.run([sys.executable, __file__, "--variant", variant, "--seeds", str(seeds),
+                                "--repeats", str(repeats), "--json", path, "--quiet"], check=True)
+                with open(path) as f:
+                    results[variant].append(json.load(f))
+    print(f"perception speed, {rounds} alternating rounds of fresh processes ({seeds} scenes x {repeats} calls each)")
+    print(f"{'settings':<20} {'(retain, cv threads)':<22} {'median ms per round':<30} {'CPU ms/call':>11} "
+          f"{'faults/call':>11}")
+    for variant, outs in results.items():
+        meds = [o["total_ms"]["median"] for o in outs]
+        cpu = statistics.median(o["per_call"]["user_ms"] + o["per_call"]["sys_ms"] for o in outs)
+        faults = statistics.median(o["per_call"]["page_faults"] for o in outs)
+        print(f"{variant:<20} {str(VARIANTS[variant]):<22} {' '.join(f'{m:5.1f}' for m in meds):<30} "
+              f"{cpu:11.1f} {faults:11.0f}")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=30, help="timed calls per scene (after 3 warm-up calls)")
+    ap.add_argument("--seeds", type=int, default=3, help="scenes (env seeds 0..N-1)")
+    ap.add_argument("--json", type=str, default=None, help="also write the figures as one JSON object")
+    ap.add_argument("--variant", choices=sorted(VARIANTS), default="defaults",
+                    help="process-level settings (see perception/runtime.py)")
+    ap.add_argument("--compare-runtime", action="store_true",
+                    help="compare the process-level settings side by side in fresh processes")
+    ap.add_argument("--rounds", type=int, default=3, help="with --compare-runtime: alternating rounds")
+    ap.add_argument("--quiet", action="store_true", help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.repeats < 1 or args.seeds < 1 or args.rounds < 1:
+        ap.error("--repeats, --seeds and --rounds must be at least 1")
+    if args.compare_runtime:
+        compare(args.rounds, args.seeds, args.repeats)
+        return
+    out = measure(args.seeds, args.repeats, args.variant)
+    if not args.quiet:
+        report(out)
     if args.json:
-        out = {"scenes": len(pairs), "repeats": args.repeats, "cv2_threads": cv2.getNumThreads(),
-               "cpus": os.cpu_count(), "load_1min": os.getloadavg()[0],
-               "stages_ms": {name: {"median": med, "p90": p90} for name, med, p90 in rows},
-               "total_ms": {"median": total_med, "p90": total_p90, "min": min(totals) * 1000.0,
-                            "mean": statistics.fmean(totals) * 1000.0},
-               "target_ms": 80.0, "target_met": total_med <= 80.0}
         with open(args.json, "w") as f:
             json.dump(out, f, indent=2)
 

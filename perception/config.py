@@ -262,6 +262,11 @@ class PerceptionConfig:
     reads it from the ground truth). ``arena_size_m=None`` covers the left camera's footprint on the
     ground plane instead (for pairs from outside the env). ``min_valid_fraction``: below this
     fraction of arena pixels with a valid disparity, stereo is reported as failed.
+    ``parallel``: the epipolar check, the untextured segments and the monocular stages run on a
+    second thread beside SGBM and the sub-pixel step (the results are identical either way).
+    ``retain_freed_memory``: on the first call, ask glibc to keep freed memory mapped for the next
+    call (process-wide). ``opencv_threads``: OpenCV's thread count while ``perceive`` runs (restored
+    after; None leaves it alone). :mod:`perception.runtime` says why both and what they cost.
     """
 
     arena_size_m: float | None = 10.0
@@ -275,7 +280,9 @@ class PerceptionConfig:
     min_valid_fraction: float = 0.5
     max_epipolar_error_px: float = 0.5  # median |vertical offset| above which stereo is flagged
     max_residual_ratio: float = 0.6  # photometric residual / texture above which stereo is flagged
-    parallel: bool = True  # run the monocular stages on a second thread while SGBM runs
+    parallel: bool = True  # run the epipolar check, the segments and the monocular stages on a second thread
+    retain_freed_memory: bool = True  # process-wide glibc mallopt on first use (perception/runtime.py)
+    opencv_threads: int | None = 1  # OpenCV's threads while perceive runs (None: OpenCV's own setting)
 
     def __post_init__(self) -> None:
         if self.arena_size_m is not None:
@@ -292,6 +299,11 @@ class PerceptionConfig:
         _num("min_valid_fraction", self.min_valid_fraction, 0.0, 1.0)
         _num("max_epipolar_error_px", self.max_epipolar_error_px, 0.01, 100.0)
         _num("max_residual_ratio", self.max_residual_ratio, 0.01, 100.0)
+        for name in ("parallel", "retain_freed_memory"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name}={getattr(self, name)!r} must be True or False")
+        if self.opencv_threads is not None:
+            _num("opencv_threads", self.opencv_threads, 1, 256, integer=True)
 
     @classmethod
     def from_ugv_info(cls, ugv: Mapping[str, Any], **overrides: Any) -> PerceptionConfig:

@@ -194,17 +194,19 @@ def build_height_map(grid: GridSpec, transform: PixelWorldTransform, disparity_p
 
     ``exclude_px`` (bool, image shape) marks textured pixels not to trust, e.g. the band around an
     untextured segment where the matching windows straddle its outline or the ground is visible
-    in one view only.
+    in one view only. Only pixels inside ``roi`` = (v0, v1, u0, u1) are used, textured or not.
     """
     v0, v1, u0, u1 = roi
-    seg_here = None
+    win = (slice(v0, v1), slice(u0, u1))
+    seg_here = None  # silhouette pixels inside the ROI
     if segment_disparity_px is not None and segment_top_px is not None:
-        seg_here = np.isfinite(segment_disparity_px)
-    drop = exclude_px if seg_here is None else (seg_here if exclude_px is None else (seg_here | exclude_px))
+        seg_here = np.isfinite(segment_disparity_px[win])
+    ex = exclude_px[win] if exclude_px is not None else None
     # an untextured pixel's own SGBM value, and the band around it, are not trusted
+    drop = ex if seg_here is None else (seg_here if ex is None else (seg_here | ex))
     no_drop = np.zeros((1, 1), bool)
     r, c = transform.rotation.astype(np.float64), transform.position_m.astype(np.float64)
-    cnt, tot = _splat_disparity(disparity_px[v0:v1, u0:u1], drop[v0:v1, u0:u1] if drop is not None else no_drop,
+    cnt, tot = _splat_disparity(disparity_px[win], drop if drop is not None else no_drop,
                                 drop is not None, u0, v0, max(int(decimate), 1), transform.fx * transform.baseline_m,
                                 transform.cx, transform.cy, transform.fx, transform.fy, r, c,
                                 float(grid.origin_m[0]), float(grid.origin_m[1]), grid.cell_size_m, *grid.shape)
@@ -217,6 +219,7 @@ def build_height_map(grid: GridSpec, transform: PixelWorldTransform, disparity_p
         # the silhouette samples, pixel by pixel (few): position from the interpolated disparity,
         # height from the segment's top disparity along the same ray
         vv, uu = np.nonzero(seg_here)
+        vv, uu = vv + v0, uu + u0
         uv = np.stack([uu, vv], axis=1).astype(np.float64)
         pos = transform.pixel_to_world(uv, transform.depth_from_disparity(segment_disparity_px[vv, uu]))
         top = transform.pixel_to_world(uv, transform.depth_from_disparity(segment_top_px[vv, uu]))

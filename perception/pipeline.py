@@ -11,13 +11,18 @@ The stages and their modules (each module cites its algorithm):
    (:mod:`perception.textureless`);
 4. height map (:mod:`perception.heightmap`), ground plane (:mod:`perception.groundplane`),
    traversability (:mod:`perception.traversability`);
-5. in parallel with 3 (monocular, left image only): the start marker (:mod:`perception.markers`),
-   the goal circle (:mod:`perception.goal`), Canny edges (:mod:`perception.edges`), image FAST
-   corners (:mod:`perception.corners`) and the single-image occupancy mask
-   (:mod:`perception.image_map`);
+5. monocular, left image only: the start marker (:mod:`perception.markers`), the goal circle
+   (:mod:`perception.goal`), Canny edges (:mod:`perception.edges`), image FAST corners
+   (:mod:`perception.corners`) and the single-image occupancy mask (:mod:`perception.image_map`);
 6. disparity corners, the paper's elimination, Hough segments and endpoint merging
    (:mod:`perception.corners`, :mod:`perception.lines`), world coordinates for all features;
 7. the UGV's body and the goal disc cleared from both grids; reliability flags.
+
+With ``config.parallel`` (the default) a second thread takes the epipolar check and the segments
+(2, 3), the monocular stages (5), the disparity image's corners and edges and the image's Hough
+segments (6), while this thread runs SGBM, the sub-pixel step, the height map and the filters.
+SGBM starts on the right image as given and runs again when the check re-aligns it, so both
+orders give the same, bit-identical model (``tests/test_perception_exact.py``).
 
 Things not found are results (``scene.status``, ``scene.start_error`` ...), never exceptions.
 """
@@ -29,6 +34,7 @@ import os
 import time
 from collections.abc import Mapping
 from concurrent.futures import Future, ThreadPoolExecutor
+from dataclasses import dataclass, replace
 from typing import Any
 
 import cv2
@@ -46,6 +52,7 @@ from perception.heightmap import build_height_map
 from perception.image_map import occupancy_grid, saturated_mask
 from perception.markers import MarkerDetection, StartPose, check_size, find_start, locate_marker, start_pose
 from perception.noise import noise_sigma
+from perception.runtime import opencv_threads, retain_freed_memory
 from perception.scene import Reliability, SceneFeatures, SceneModel
 from perception.stereo import DisparityRange, arena_roi, derive_range, sgbm_disparity
 from perception.subpixel import refine_disparity
@@ -208,14 +215,6 @@ def _monocular(left: np.ndarray, gray: np.ndarray, hsv: np.ndarray, transform: P
     return out
 
 
-def _result(future: Future[Any], fn: Any, *args: Any) -> Any:
-    """``future``'s result; if the pool has not started it yet, it is cancelled and run here instead
-    (the calling thread would only wait for it otherwise)."""
-    if future.cancel():
-        return fn(*args)
-    return future.result()
-
-
 def _seg_band(seg: Any, sp: Any, d_ground: float) -> np.ndarray:
     """Pixels not trusted for area matching: the band around matched segments, every pixel of a
     large flat region (its disparity is its neighbours', e.g. a uniform background around the
@@ -238,6 +237,90 @@ def _segments(left: np.ndarray, right: np.ndarray, drange: DisparityRange, sp: A
                             sp.min_segment_area_px, roi4, sigma_n)
     band = _seg_band(seg, sp, d_ground) if d_ground is not None else None
     return seg, time.perf_counter() - t0, band
+
+
+@dataclass(frozen=True)
+class _SideResult:
+    """What the second thread computes from the pair before the maps: the epipolar check (and the
+    right image it leaves, corrected or not), then the untextured segments on that right image."""
+
+    epi: epipolar.EpipolarCheck | None
+    right: np.ndarray
+    gray_r: np.ndarray
+    t_epipolar: float
+    seg: Any = None
+    band: np.ndarray | None = None
+    t_segments: float = 0.0
+
+
+def _epipolar_only(left: np.ndarray, right: np.ndarray, gray_l: np.ndarray, gray_r: np.ndarray,
+                   drange: DisparityRange, sp: Any, roi4: tuple[int, int, int, int], max_error_px: float
+                   ) -> _SideResult:
+    t0 = time.perf_counter()
+    epi = None
+    if sp.epipolar_check:
+        d_mid = 0.5 * (drange.min_disparity + drange.max_disparity)
+        epi = epipolar.measure(gray_l, gray_r, d_mid, roi4, search_px=0.5 * drange.num_disparities)
+        if (sp.epipolar_correction and math.isfinite(epi.median_abs_dv_px)
+                and epi.median_abs_dv_px > 0.5 * max_error_px):
+            right = epipolar.correct_right(right, epi.model)
+            gray_r = cv2.cvtColor(right, cv2.COLOR_RGB2GRAY)
+            epi = epipolar.EpipolarCheck(epi.tracks, epi.median_abs_dv_px, epi.model, True)
+    return _SideResult(epi, right, gray_r, time.perf_counter() - t0)
+
+
+class _SideTask:
+    """The second thread's first task: the epipolar check, then the segments. The check's result is
+    published as soon as it is known (SGBM, on the main thread, needs it before the segments)."""
+
+    def __init__(self) -> None:
+        self.epipolar: Future[_SideResult] = Future()
+
+    def __call__(self, left: np.ndarray, right: np.ndarray, gray_l: np.ndarray, gray_r: np.ndarray,
+                 drange: DisparityRange, sp: Any, roi4: tuple[int, int, int, int], sigma_n: float,
+                 d_ground: float | None, max_error_px: float) -> _SideResult:
+        try:
+            first = _epipolar_only(left, right, gray_l, gray_r, drange, sp, roi4, max_error_px)
+        except BaseException as err:
+            self.epipolar.set_exception(err)
+            raise
+        self.epipolar.set_result(first)
+        seg, t_seg, band = _segments(left, first.right, drange, sp, roi4, sigma_n, d_ground)
+        return replace(first, seg=seg, band=band, t_segments=t_seg)
+
+
+def _disparity_features(combined: np.ndarray, roi4: tuple[int, int, int, int], d_lo: float, span: float,
+                        interior: np.ndarray, f: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
+    """From the final disparity: I(p) (5x5 median), its validity (5x5 median), FAST corners on it
+    inside the arena's interior, its Canny edges there; and the time taken."""
+    t0 = time.perf_counter()
+    v0, v1, u0, u1 = roi4
+    shape = combined.shape
+    win = (slice(v0, v1), slice(u0, u1))
+    dvalid = np.isfinite(combined[win])
+    dsmooth = np.zeros(shape, np.uint8)
+    dsmooth[win] = cv2.medianBlur(corners_mod.disparity_image(combined[win], d_lo, span), 5)
+    mask = np.zeros(shape, bool)
+    mask[win] = interior[win] & dvalid
+    disp_corners = corners_mod.fast_corners(dsmooth, f.fast_threshold_disparity, f.max_corners, mask)
+    dvalid_s = np.zeros(shape, bool)
+    dvalid_s[win] = cv2.medianBlur(dvalid.astype(np.uint8) * 255, 5) > 0
+    disp_edges = np.zeros(shape, bool)
+    disp_edges[win] = canny_edges(dsmooth[win], None, 0.0, f.canny_low, f.canny_high) & interior[win]
+    return dsmooth, dvalid_s, disp_corners, disp_edges, time.perf_counter() - t0
+
+
+def _image_side(saturated: np.ndarray, edges: np.ndarray, goal_px: np.ndarray, ugv_px: np.ndarray,
+                not_here: np.ndarray, roi4: tuple[int, int, int, int], hough: tuple[Any, ...],
+                transform: PixelWorldTransform, grid: GridSpec) -> tuple[np.ndarray, np.ndarray, float, float]:
+    """The Hough segments of the image's edges and the single-image occupancy grid (and their times)."""
+    t0 = time.perf_counter()
+    v0, v1, u0, u1 = roi4
+    allowed = ~not_here[v0:v1, u0:u1]
+    seg_img = lines.hough_segments(edges[v0:v1, u0:u1] & allowed, *hough) + np.array([u0, v0], dtype=np.float64)
+    t1 = time.perf_counter()
+    image_occ = occupancy_grid(saturated & ~goal_px & ~ugv_px, transform, grid, 0.0)
+    return seg_img, image_occ, t1 - t0, time.perf_counter() - t1
 
 
 def _ugv_disc_px(pose: StartPose | None, transform: PixelWorldTransform, radius_m: float, shape: tuple[int, int]
@@ -304,6 +387,14 @@ def perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any]
     cfg = config if config is not None else PerceptionConfig()
     if not isinstance(cfg, PerceptionConfig):
         raise ValueError(f"config must be a PerceptionConfig, got {type(cfg).__name__}")
+    if cfg.retain_freed_memory:
+        retain_freed_memory()
+    with opencv_threads(cfg.opencv_threads):
+        return _perceive(left, right, calibration, cfg)
+
+
+def _perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any], cfg: PerceptionConfig
+              ) -> SceneModel:
     timings: dict[str, float] = {}
     status: dict[str, str] = {}
     t_all = time.perf_counter()
@@ -351,33 +442,42 @@ def perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any]
     t = tick("setup", t)
 
 
-    # epipolar check and correction ---------------------------------------------------------------------
-    epi = None
-    if sp.epipolar_check:
-        d_mid = 0.5 * (drange.min_disparity + drange.max_disparity)
-        epi = epipolar.measure(gray_l, gray_r, d_mid, roi4, search_px=0.5 * drange.num_disparities)
-        if (sp.epipolar_correction and math.isfinite(epi.median_abs_dv_px)
-                and epi.median_abs_dv_px > 0.5 * cfg.max_epipolar_error_px):
-            right = epipolar.correct_right(right, epi.model)
-            gray_r = cv2.cvtColor(right, cv2.COLOR_RGB2GRAY)
-            epi = epipolar.EpipolarCheck(epi.tracks, epi.median_abs_dv_px, epi.model, True)
-        t = tick("epipolar", t)
-
-    # the untextured segments and (with a known camera height) the monocular stages run on a second
-    # thread while SGBM and the sub-pixel step run here (OpenCV and numpy release the GIL); the
-    # segments' task also derives their untrusted band, off this thread's critical path
+    # the epipolar check, the untextured segments and (with a known camera height) the monocular
+    # stages run on a second thread while SGBM and the sub-pixel step run here (OpenCV, numba and
+    # numpy release the GIL). SGBM starts on the right image as given: if the check then finds the
+    # rows misaligned and corrects the right image, SGBM runs again on the corrected one, so the
+    # result is the one of the sequential order (check, correct, match) either way.
     pool = _executor() if cfg.parallel else None
     d_ground_known = transform.fx * transform.baseline_m / max(cam_h, 1e-6) if cam_h is not None else None
-    seg_args = (left, right, drange, sp, roi4, sigma_n, d_ground_known)
-    seg_future = pool.submit(_segments, *seg_args) if pool else None
+    side_args = (left, right, gray_l, gray_r, drange, sp, roi4, sigma_n, d_ground_known, cfg.max_epipolar_error_px)
+    side_task = _SideTask()
+    side_future = pool.submit(side_task, *side_args) if pool is not None else None
     mono_args = (left, gray_l, hsv, transform, cfg, roi4)
     mono_futures = [pool.submit(part, *mono_args) for part in _MONO_PARTS] \
         if (pool is not None and cam_h is not None) else None
     t = tick("setup", t)
 
+    side: _SideResult | None = None
+    if side_future is None:
+        side = side_task(*side_args)
+        t = time.perf_counter()  # its parts are timed as "epipolar" and "segments"
+
     # disparity ----------------------------------------------------------------------------------------
-    raw = sgbm_disparity(gray_l, gray_r, drange, sp, roi5)
+    # (in parallel, speculatively on the right image as given)
+    raw = sgbm_disparity(gray_l, side.gray_r if side is not None else gray_r, drange, sp, roi5)
     t = tick("sgbm", t)
+    if side_future is not None:
+        if side_future.cancel():  # the pool had not started it: run it here rather than wait
+            side = side_task(*side_args)
+        first = side_task.epipolar.result()
+        t = tick("wait_epipolar", t)
+        if first.gray_r is not gray_r:  # the check re-aligned the right image: match it again
+            raw = sgbm_disparity(gray_l, first.gray_r, drange, sp, roi5)
+            t = tick("sgbm", t)
+        right, gray_r = first.right, first.gray_r
+    else:
+        assert side is not None
+        right, gray_r = side.right, side.gray_r
     min_texture = sp.min_texture + 0.5 * sigma_n * sigma_n
     if sp.subpixel:
         ref = refine_disparity(gray_l, gray_r, raw, sp.subpixel_window_px, min_texture, sp.subpixel_smoothing_px,
@@ -386,11 +486,13 @@ def perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any]
     else:
         disp, med_res = raw, float("nan")
     t = tick("subpixel", t)
-    if seg_future is not None:
-        seg, t_seg, band_seg = _result(seg_future, _segments, *seg_args)
-    else:
-        seg, t_seg, band_seg = _segments(*seg_args)
-    timings["segments"] = t_seg
+    if side is None:
+        assert side_future is not None
+        side = side_future.result()
+    epi = side.epi
+    timings["epipolar"] = side.t_epipolar
+    timings["segments"] = side.t_segments
+    seg, band_seg = side.seg, side.band
     t = tick("wait_segments", t)
 
     if cam_h is None:
@@ -408,13 +510,17 @@ def perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any]
     if seg is not None:
         band = band_seg if band_seg is not None else \
             _seg_band(seg, sp, transform.fx * transform.baseline_m / max(cam_h, 1e-6))
+    # the final disparity: the segments' silhouettes, else SGBM + sub-pixel outside the untrusted
+    # band; NaN outside the matched window (the arena's pixels lie inside it)
+    win = (slice(v0, v1), slice(u0, u1))
+    combined = np.full(shape, np.nan, np.float32)
     if seg is not None and band is not None:
-        has_seg = np.isfinite(seg.disparity_px)
-        combined = np.where(has_seg, seg.disparity_px, np.where(band, np.float32(np.nan), disp)).astype(np.float32)
+        seg_w = seg.disparity_px[win]
+        combined[win] = np.where(np.isfinite(seg_w), seg_w, np.where(band[win], np.float32(np.nan), disp[win]))
     else:
-        combined = disp.copy()
+        combined[win] = disp[win]
 
-    valid_fraction = float((np.isfinite(combined) & arena_px).sum()) / n_arena
+    valid_fraction = float(np.count_nonzero(np.isfinite(combined[win]) & arena_px[win])) / n_arena
 
     # height map, ground plane, traversability ---------------------------------------------------------
     # only pixels that show the arena count (off it, e.g. a uniform background, matches are noise)
@@ -447,6 +553,17 @@ def perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any]
             if hm.measured.sum() >= 10 else None
         relevelled = before
     t = tick("heightmap", t)
+    # the disparity image I(p), its FAST corners and Canny edges need only the final disparity:
+    # the second thread computes them while this one runs the traversability filters
+    f = cfg.features
+    span = sp.display_span_px if sp.display_span_px is not None else float(drange.num_disparities)
+    d_lo = float(drange.min_disparity)
+    margin = 2 * max(sp.subpixel_window_px)
+    # features inside the arena only, away from its outline (the edge of the survey, not an obstacle)
+    interior = cv2.erode(arena_px.astype(np.uint8), np.ones((2 * margin + 1, 2 * margin + 1), np.uint8)) > 0
+    dfeat_args = (combined, roi4, d_lo, span, interior, f)
+    dfeat_future = pool.submit(_disparity_features, *dfeat_args) if pool is not None else None
+    t = tick("features_corners", t)
     stereo_ok = valid_fraction >= cfg.min_valid_fraction and plane is not None
     status["stereo"] = "ok" if stereo_ok else (
         f"insufficient_disparity: {valid_fraction:.0%} of the arena's pixels have a valid disparity "
@@ -511,31 +628,27 @@ def perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any]
         obstacles &= ~grid.disc_mask((goal.x_m, goal.y_m), goal.radius_m + rim_reach)
     t = tick("pose", t)
 
-    # the single-image map: saturated pixels minus the goal and the UGV, depth-blind onto Z = 0
+    # the single-image map (saturated pixels minus the goal and the UGV, depth-blind onto Z = 0) and
+    # the Hough segments of the image's edges: on the second thread, beside the disparity's features
     goal_px = _goal_disc_px(goal, shape, 1.2)
     ugv_px = _ugv_disc_px(start, transform, u.footprint_radius_m, shape)
-    sat = mono["saturated"] & ~goal_px & ~ugv_px
-    image_occ = occupancy_grid(sat, transform, grid, 0.0)
-    t = tick("image_map", t)
+    not_here = goal_px | ugv_px | ~interior
+    width_px = u.width_m / ground_px_m
+    length_px = u.length_m / ground_px_m
+    hough = (f.hough_threshold, width_px, width_px, f.max_segment_length_factor * length_px, f.max_segments)
+    img_args = (mono["saturated"], mono["edges"], goal_px, ugv_px, not_here, roi4, hough, transform, grid)
+    img_future = pool.submit(_image_side, *img_args) if pool is not None else None
+    t = tick("pose", t)
 
     # features ------------------------------------------------------------------------------------------
-    f = cfg.features
-    span = sp.display_span_px if sp.display_span_px is not None else float(drange.num_disparities)
-    d_lo = float(drange.min_disparity)
-    dvalid = np.isfinite(combined)
-    dsmooth = np.zeros(shape, np.uint8)
-    dsmooth[v0:v1, u0:u1] = cv2.medianBlur(corners_mod.disparity_image(combined[v0:v1, u0:u1], d_lo, span), 5)
-    # features inside the arena only, away from its outline (the edge of the survey, not an obstacle)
-    margin = 2 * max(sp.subpixel_window_px)
-    interior = cv2.erode(arena_px.astype(np.uint8), np.ones((2 * margin + 1, 2 * margin + 1), np.uint8)) > 0
-    disp_mask = interior
-    disp_corners = corners_mod.fast_corners(dsmooth, f.fast_threshold_disparity, f.max_corners,
-                                            disp_mask & dvalid)
+    if dfeat_future is not None:
+        dsmooth, dvalid_s, disp_corners, disp_edges, t_dfeat = dfeat_future.result()
+    else:
+        dsmooth, dvalid_s, disp_corners, disp_edges, t_dfeat = _disparity_features(*dfeat_args)
+    timings["features_corners"] = timings.get("features_corners", 0.0) + t_dfeat
+    t = tick("wait_features", t)
     img_corners = mono["image_corners"]
     refs: list[float] = []
-    not_here = goal_px | ugv_px | ~interior
-    dvalid_s = np.zeros(shape, bool)
-    dvalid_s[v0:v1, u0:u1] = cv2.medianBlur(dvalid[v0:v1, u0:u1].astype(np.uint8) * 255, 5) > 0
     if start is not None:
         # the start's level is the ground beside the UGV (its own top stands 0.16 m higher)
         ring = _ugv_disc_px(start, transform, u.footprint_radius_m + 3 * grid.cell_size_m, shape) & ~not_here
@@ -567,18 +680,17 @@ def perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any]
     cand_m = transform.pixel_to_plane(cand_px, plane_coef)[:, :2] if len(cand_px) else _EMPTY2.copy()
     t = tick("features_corners", t)
 
-    width_px = u.width_m / ground_px_m
-    length_px = u.length_m / ground_px_m
-    disp_edges = np.zeros(shape, bool)
-    disp_edges[v0:v1, u0:u1] = canny_edges(dsmooth[v0:v1, u0:u1], None, 0.0, f.canny_low, f.canny_high)
-    disp_edges &= interior
     origin = np.array([u0, v0], dtype=np.float64)
     allowed = ~not_here[v0:v1, u0:u1]
-    hough_args = (mono["edges"][v0:v1, u0:u1] & allowed, f.hough_threshold, width_px, width_px,
-                  f.max_segment_length_factor * length_px, f.max_segments)
-    seg_img = lines.hough_segments(*hough_args) + origin
-    seg_dsp = lines.hough_segments(disp_edges[v0:v1, u0:u1] & allowed, f.hough_threshold, width_px, width_px,
-                                   f.max_segment_length_factor * length_px, f.max_segments) + origin
+    seg_dsp = lines.hough_segments(disp_edges[v0:v1, u0:u1] & allowed, *hough) + origin
+    t = tick("features_lines", t)
+    if img_future is not None:
+        seg_img, image_occ, t_lines, t_map = img_future.result()
+    else:
+        seg_img, image_occ, t_lines, t_map = _image_side(*img_args)
+    timings["features_lines"] = timings.get("features_lines", 0.0) + t_lines
+    timings["image_map"] = timings.get("image_map", 0.0) + t_map
+    t = tick("wait_features", t)
     all_segs = np.concatenate([seg_img, seg_dsp], axis=0) if len(seg_img) + len(seg_dsp) else np.zeros((0, 2, 2))
     seg_src_all = ("image",) * len(seg_img) + ("disparity",) * len(seg_dsp)
     merged, nodes, keep = lines.merge_endpoints(all_segs, 0.5 * width_px)

@@ -112,7 +112,8 @@ class SceneModel:
     flags; ``valid`` = measured | silhouette. ``obstacles``: the traversability grid (True = not
     traversable, not inflated); ``image_occupancy``: the paper's single-image grid. ``start`` /
     ``goal`` are None when not found, with ``start_error`` / ``goal_error`` saying why.
-    ``status`` maps each stage to "ok" or its failure reason; ``timings_s`` each stage's wall time.
+    ``status`` maps each stage to "ok" or its failure reason; ``timings_s`` each stage's time [s] (stages
+    on the second thread overlap the others; ``wait_*`` is time this thread spent waiting for it).
     """
 
     grid: GridSpec

@@ -18,6 +18,7 @@ quality that perception reports.
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -45,8 +46,8 @@ def _reflect101(i: int, n: int) -> int:
 
 
 @njit(cache=True, nogil=True)
-def _box_sum(img: np.ndarray, wx: int, wy: int) -> np.ndarray:
-    """Unnormalised wx x wy box sum (running sums in float64), BORDER_REFLECT_101."""
+def _box_sum(img: np.ndarray, wx: int, wy: int, out: np.ndarray) -> np.ndarray:
+    """Unnormalised wx x wy box sum (running sums in float64), BORDER_REFLECT_101, into ``out``."""
     rows, cols = img.shape
     hx, hy = wx // 2, wy // 2
     acc = np.zeros(cols, np.float64)  # the vertical window's sum, column by column
@@ -55,7 +56,6 @@ def _box_sum(img: np.ndarray, wx: int, wy: int) -> np.ndarray:
         for c in range(cols):
             acc[c] += img[kr, c]
     ext = np.empty(cols + 2 * hx, np.float64)
-    out = np.empty((rows, cols), np.float32)
     for r in range(rows):
         if r > 0:
             add, sub = _reflect101(r + hy, rows), _reflect101(r - hy - 1, rows)
@@ -74,16 +74,32 @@ def _box_sum(img: np.ndarray, wx: int, wy: int) -> np.ndarray:
 
 
 @njit(cache=True, nogil=True)
-def _lk_terms(lf: np.ndarray, rf: np.ndarray, d: np.ndarray, shift: int, keep: np.ndarray, use_keep: bool
-              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per pixel e = L - R_w, g = Sobel_x(L + R_w) / 16 (times ``keep``): returns e*g, g*g and e.
+def _start(d_in: np.ndarray, d0: np.ndarray, valid: np.ndarray) -> float:
+    """SGBM's estimate with NaN as 0 (into ``d0``), its validity (``valid``); returns its largest value."""
+    rows, cols = d_in.shape
+    hi = np.float32(0.0)
+    for r in range(rows):
+        for c in range(cols):
+            v = d_in[r, c]
+            ok = np.isfinite(v)
+            valid[r, c] = ok
+            d0[r, c] = v if ok else np.float32(0.0)
+            if ok and v > hi:
+                hi = v
+    return float(hi)
 
-    R_w(r, c) = R(r, c + shift - d(r, c)), linear along the row (positions on 1/32 px).
+
+@njit(cache=True, nogil=True)
+def _lk_terms(lf: np.ndarray, rf: np.ndarray, d: np.ndarray, shift: int, keep: np.ndarray, use_keep: bool,
+              s: np.ndarray, e: np.ndarray, eg: np.ndarray, gg: np.ndarray) -> None:
+    """Per pixel e = L - R_w, g = Sobel_x(L + R_w) / 16 (times ``keep``): fills e*g, g*g and e
+    (``s`` is scratch space for L + R_w).
+
+    R_w(r, c) = R(r, c + shift - d(r, c)), linear along the row (positions on 1/32 px). ``lf`` and
+    ``rf`` are the grey images (uint8 or float32; the arithmetic is float32 either way).
     """
     rows, cols = lf.shape
     rcols = rf.shape[1]
-    s = np.empty((rows, cols), np.float32)
-    e = np.empty((rows, cols), np.float32)
     for r in range(rows):
         for c in range(cols):
             x = np.float32(c + shift) - d[r, c]
@@ -92,11 +108,10 @@ def _lk_terms(lf: np.ndarray, rf: np.ndarray, d: np.ndarray, shift: int, keep: n
             fx = np.float32(q & 31) * np.float32(1.0 / 32.0)
             i0 = min(max(ix, 0), rcols - 1)
             i1 = min(max(ix + 1, 0), rcols - 1)
-            rw = rf[r, i0] * (np.float32(1.0) - fx) + rf[r, i1] * fx
-            s[r, c] = rw + lf[r, c]
-            e[r, c] = lf[r, c] - rw
-    eg = np.empty((rows, cols), np.float32)
-    gg = np.empty((rows, cols), np.float32)
+            rw = np.float32(rf[r, i0]) * (np.float32(1.0) - fx) + np.float32(rf[r, i1]) * fx
+            lv = np.float32(lf[r, c])
+            s[r, c] = rw + lv
+            e[r, c] = lv - rw
     for r in range(rows):
         ra, rb = _reflect101(r - 1, rows), _reflect101(r + 1, rows)
         for c in range(cols):
@@ -108,14 +123,13 @@ def _lk_terms(lf: np.ndarray, rf: np.ndarray, d: np.ndarray, shift: int, keep: n
                 g = g * keep[r, c]
             eg[r, c] = e[r, c] * g
             gg[r, c] = g * g
-    return eg, gg, e
 
 
 @njit(cache=True, nogil=True)
-def _lk_update(d: np.ndarray, sum_eg: np.ndarray, sum_gg: np.ndarray, max_step: float) -> np.ndarray:
-    """d - clip(sum_eg / sum_gg, +-max_step): one Lucas-Kanade step."""
+def _lk_update(d: np.ndarray, sum_eg: np.ndarray, sum_gg: np.ndarray, max_step: float, out: np.ndarray
+               ) -> np.ndarray:
+    """d - clip(sum_eg / sum_gg, +-max_step): one Lucas-Kanade step, into ``out``."""
     rows, cols = d.shape
-    out = np.empty((rows, cols), np.float32)
     lim = np.float32(max_step)
     for r in range(rows):
         for c in range(cols):
@@ -125,12 +139,72 @@ def _lk_update(d: np.ndarray, sum_eg: np.ndarray, sum_gg: np.ndarray, max_step: 
 
 
 @njit(cache=True, nogil=True)
-def _smooth_rows(d: np.ndarray, ok: np.ndarray, width: int, max_jump: float) -> np.ndarray:
-    """NaN where not ``ok``; else the mean of the ok values in a centred horizontal window of
-    ``width`` (nothing beyond the ends) where it is within ``max_jump`` of the pixel's own value."""
+def _accept(d: np.ndarray, d0: np.ndarray, valid: np.ndarray, sum_gg: np.ndarray, min_energy: float,
+            max_step: float, ok: np.ndarray, low: np.ndarray) -> None:
+    """ok = valid, textured (sum g^2 >= min_energy) and moved by at most max_step; low = untextured."""
+    rows, cols = d.shape
+    e_min = np.float32(min_energy)
+    for r in range(rows):
+        for c in range(cols):
+            lo = sum_gg[r, c] < e_min
+            low[r, c] = lo
+            ok[r, c] = valid[r, c] and not lo and abs(d[r, c] - d0[r, c]) <= max_step
+
+
+@njit(cache=True, nogil=True)
+def _residuals(e: np.ndarray, sum_eg: np.ndarray, sum_gg: np.ndarray, ok: np.ndarray, wx: int, wy: int,
+               every: int) -> np.ndarray:
+    """RMS residual / RMS gradient of the ok pixels on every ``every``-th row (after the update).
+
+    The window sums of e^2 follow :func:`_box_sum` exactly, evaluated on those rows only.
+    """
+    rows, cols = e.shape
+    hx, hy = wx // 2, wy // 2
+    acc = np.zeros(cols, np.float64)
+    for k in range(-hy, hy + 1):
+        kr = _reflect101(k, rows)
+        for c in range(cols):
+            acc[c] += e[kr, c] * e[kr, c]
+    ext = np.empty(cols + 2 * hx, np.float64)
+    n_out = 0
+    for r in range(0, rows, every):
+        for c in range(cols):
+            if ok[r, c]:
+                n_out += 1
+    out = np.empty(n_out, np.float32)
+    k_out = 0
+    for r in range(rows):
+        if r > 0:
+            add, sub = _reflect101(r + hy, rows), _reflect101(r - hy - 1, rows)
+            for c in range(cols):
+                ea, es = e[add, c] * e[add, c], e[sub, c] * e[sub, c]
+                acc[c] += ea - es
+        if r % every != 0:
+            continue
+        for c in range(cols + 2 * hx):
+            ext[c] = acc[_reflect101(c - hx, cols)]
+        run = 0.0
+        for c in range(wx):
+            run += ext[c]
+        for c in range(cols):
+            if c > 0:
+                run += ext[c + wx - 1] - ext[c - 1]
+            if ok[r, c]:
+                see = np.float32(run)
+                gg = max(sum_gg[r, c], np.float32(1e-6))
+                eg = sum_eg[r, c]
+                out[k_out] = np.sqrt(max(see - eg * eg / gg, np.float32(0.0)) / gg)
+                k_out += 1
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _smooth_rows(d: np.ndarray, ok: np.ndarray, width: int, max_jump: float, out: np.ndarray) -> np.ndarray:
+    """Into ``out``: NaN where not ``ok``; else the mean of the ok values in a centred horizontal
+    window of ``width`` (nothing beyond the ends) where it is within ``max_jump`` of the pixel's own
+    value."""
     rows, cols = d.shape
     h = width // 2
-    out = np.empty((rows, cols), np.float32)
     for r in range(rows):
         acc = 0.0
         cnt = 0
@@ -154,6 +228,31 @@ def _smooth_rows(d: np.ndarray, ok: np.ndarray, width: int, max_jump: float) -> 
     return out
 
 
+class _Workspace(threading.local):
+    """Scratch arrays of :func:`refine_disparity`, kept per thread between calls.
+
+    The step needs a dozen image-sized temporaries. Allocated afresh on every call, each is a new
+    mapping that the kernel faults in page by page (about 3500 page faults, a quarter of the
+    step's time on this machine, and more when two threads fault at once); reused, they cost
+    nothing after the first call. Nothing carries over between calls but the memory: every array
+    is fully written before it is read.
+    """
+
+    def __init__(self) -> None:
+        self._flat: dict[str, np.ndarray] = {}
+
+    def array(self, name: str, shape: tuple[int, int], dtype: type) -> np.ndarray:
+        need = int(shape[0]) * int(shape[1])
+        buf = self._flat.get(name)
+        if buf is None or buf.size < need or buf.dtype != np.dtype(dtype):
+            buf = np.empty(need, dtype)
+            self._flat[name] = buf
+        return buf[:need].reshape(shape)
+
+
+_WORKSPACE = _Workspace()
+
+
 def refine_disparity(left: np.ndarray, right: np.ndarray, disparity_px: np.ndarray, window_px: tuple[int, int],
                      min_texture: float, smoothing_px: int, roi: tuple[int, int, int, int] | None = None,
                      max_step_px: float = 1.0, iterations: int = 1, with_residual: bool = True,
@@ -172,42 +271,39 @@ def refine_disparity(left: np.ndarray, right: np.ndarray, disparity_px: np.ndarr
     pad = max(window_px) // 2 + smoothing_px // 2 + 2
     a0, a1 = max(v0 - pad, 0), min(v1 + pad, h)
     b0, b1 = max(u0 - pad, 0), min(u1 + pad, w)
-    lf = np.ascontiguousarray(left[a0:a1, b0:b1], dtype=np.float32)
-    d_in = disparity_px[a0:a1, b0:b1]
-    valid = np.isfinite(d_in)
-    d0 = np.where(valid, d_in, np.float32(0.0)).astype(np.float32)
-    d_hi = float(d0.max()) if d0.size else 0.0
+    lf = np.ascontiguousarray(left[a0:a1, b0:b1])
+    shape = (a1 - a0, b1 - b0)
+    ws = _WORKSPACE
+    d0, valid = ws.array("d0", shape, np.float32), ws.array("valid", shape, np.bool_)
+    d_hi = _start(np.ascontiguousarray(disparity_px[a0:a1, b0:b1], dtype=np.float32), d0, valid)
     rb0 = max(b0 - int(np.ceil(d_hi + max_step_px)) - 2, 0)
     # the warp reads the right image in the window [a0, a1) x [rb0, b1), in that window's coordinates
-    rf = np.ascontiguousarray(right[a0:a1, rb0:b1], dtype=np.float32)
+    rf = np.ascontiguousarray(right[a0:a1, rb0:b1])
     n = float(window_px[0] * window_px[1])
     use_keep = exclude_px is not None
     keep = (~exclude_px[a0:a1, b0:b1]).astype(np.float32) if exclude_px is not None else np.ones((1, 1), np.float32)
     wx, wy = int(window_px[0]), int(window_px[1])
+    s, e, eg, gg = (ws.array(k, shape, np.float32) for k in ("s", "e", "eg", "gg"))
+    sum_eg, sum_gg = ws.array("sum_eg", shape, np.float32), ws.array("sum_gg", shape, np.float32)
+    d_bufs = (ws.array("d_a", shape, np.float32), ws.array("d_b", shape, np.float32))
     d = d0
-    sum_eg = sum_gg = e = None
-    for _ in range(max(1, iterations)):
+    for it in range(max(1, iterations)):
         # the warped image's own gradient stands in for the warped gradient (d varies slowly)
-        eg, gg, e = _lk_terms(lf, rf, d, b0 - rb0, keep, use_keep)
-        sum_eg = _box_sum(eg, wx, wy)
-        sum_gg = _box_sum(gg, wx, wy)
-        d = _lk_update(d, sum_eg, sum_gg, max_step_px)
-    assert sum_gg is not None and sum_eg is not None and e is not None
-    low = sum_gg < np.float32(min_texture * n)
-    ok = valid & ~low & (np.abs(d - d0) <= max_step_px)
+        _lk_terms(lf, rf, d, b0 - rb0, keep, use_keep, s, e, eg, gg)
+        _box_sum(eg, wx, wy, sum_eg)
+        _box_sum(gg, wx, wy, sum_gg)
+        d = _lk_update(d, sum_eg, sum_gg, max_step_px, d_bufs[it % 2])
+    ok, low = ws.array("ok", shape, np.bool_), ws.array("low", shape, np.bool_)
+    _accept(d, d0, valid, sum_gg, float(np.float32(min_texture * n)), max_step_px, ok, low)
     med_res = float("nan")
-    if with_residual and ok.any():
+    if with_residual:
         # residual left after the last update, on every 4th row (a statistic, not a map)
-        sl4 = (slice(None, None, 4), slice(None))
-        sum_ee = _box_sum(e * e, wx, wy)[sl4]
-        gg, eg = np.maximum(sum_gg[sl4], np.float32(1e-6)), sum_eg[sl4]
-        resid = np.sqrt(np.maximum(sum_ee - eg * eg / gg, 0.0) / gg)
-        vals = resid[ok[sl4]]
+        vals = _residuals(e, sum_eg, sum_gg, ok, wx, wy, 4)
         med_res = float(np.median(vals)) if vals.size else float("nan")
-    d_new = _smooth_rows(d, ok, smoothing_px if smoothing_px > 1 else 1, 0.5)
+    d_new = _smooth_rows(d, ok, smoothing_px if smoothing_px > 1 else 1, 0.5, s)  # s is free again
     out = disparity_px.copy()
     inner = (slice(v0 - a0, v1 - a0), slice(u0 - b0, u1 - b0))
     out[v0:v1, u0:u1] = d_new[inner]
-    n_valid = int(valid[inner].sum())
-    low_frac = float((valid & low)[inner].sum()) / n_valid if n_valid else 0.0
+    n_valid = int(np.count_nonzero(valid[inner]))
+    low_frac = float(np.count_nonzero(valid[inner] & low[inner])) / n_valid if n_valid else 0.0
     return RefinedDisparity(out, med_res, low_frac)

@@ -127,7 +127,9 @@ def traversability(relative_height_m: np.ndarray, known: np.ndarray, ground_cell
 
     gx = cv2.Sobel(smooth, cv2.CV_32F, 1, 0, ksize=3) * np.float32(1.0 / (8.0 * h))
     gy = cv2.Sobel(smooth, cv2.CV_32F, 0, 1, ksize=3) * np.float32(1.0 / (8.0 * h))
-    grad = cv2.magnitude(gx, gy)
+    # not cv2.magnitude: its vector and scalar loops round differently and which elements take
+    # which loop varies from call to call (seen: 14 cells of 161 x 161 differed in the last bit)
+    grad = np.sqrt(gx * gx + gy * gy)
     slope_deg = np.degrees(np.arctan(grad)).astype(np.float32)
     # a gradient of pure noise has std noise * sqrt(12) / (8 h) per Sobel axis
     t_grad = max(tan_slope, noise_k * noise_eff * math.sqrt(12.0) / (8.0 * h))

@@ -296,7 +296,8 @@ def test_compiled_lk_kernels_match_opencv() -> None:
     rf = cv2.GaussianBlur(rng.uniform(0, 255, (60, 100)).astype(np.float32), (0, 0), 1.5)
     d = (15.0 + 3.0 * rng.random((60, 80))).astype(np.float32)
     keep = (rng.random((60, 80)) > 0.1).astype(np.float32)
-    eg, gg, e = _lk_terms(lf, rf, d, 20, keep, True)
+    s, e, eg, gg = (np.empty((60, 80), np.float32) for _ in range(4))
+    _lk_terms(lf, rf, d, 20, keep, True, s, e, eg, gg)
     base = np.broadcast_to(np.arange(20, 100, dtype=np.float32), (60, 80)) - d
     rows = np.ascontiguousarray(np.broadcast_to(np.arange(60, dtype=np.float32)[:, None], (60, 80)))
     rw = cv2.remap(rf, np.ascontiguousarray(base), rows, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
@@ -306,8 +307,8 @@ def test_compiled_lk_kernels_match_opencv() -> None:
     assert np.mean(np.abs(e - (lf - rw))) <= np.mean(slope) / 32.0
     assert np.median(np.abs(gg - g * g) / np.maximum(g * g, 1.0)) < 0.01
     np.testing.assert_allclose(eg * eg, e * e * gg, rtol=1e-3, atol=1e-2)  # eg = e * g, gg = g * g
-    np.testing.assert_allclose(_box_sum(gg, 11, 7), cv2.boxFilter(gg, -1, (11, 7), normalize=False),
-                               rtol=1e-4, atol=1e-1)
+    np.testing.assert_allclose(_box_sum(gg, 11, 7, np.empty_like(gg)),
+                               cv2.boxFilter(gg, -1, (11, 7), normalize=False), rtol=1e-4, atol=1e-1)
 
 
 def test_compiled_splat_matches_numpy_reference() -> None:
