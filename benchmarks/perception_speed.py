@@ -5,6 +5,12 @@ Target (issue "Perception"): the whole of ``perceive`` at most 80 ms median on t
 (``scene.timings_s``; stages on the second thread overlap the others, so their sum exceeds the
 wall time); "total" is the wall time of the call. Also printed per call: CPU time, page faults.
 
+The machine's state is printed beside the figures: this 2-core machine shares its host, and how
+much of the second core it gives varies over minutes (seen: from about 1.9 cores' worth down to
+about 1.3). The probe times one SGBM call on the first pair alone, then two at once in two threads
+(OpenCV single-threaded, the GIL released): "capacity" = 2 x alone / together, 2.0 meaning two
+free cores. It runs before and after the timed calls.
+
 ``--compare-runtime`` runs the benchmark in fresh processes, alternating, with perception's two
 process-level settings (perception/runtime.py) on and off, and prints them side by side: they are
 process-wide, so they cannot be compared inside one process.
@@ -32,9 +38,45 @@ import numpy as np
 
 import envs  # noqa: F401  (registers StereoPath-v0)
 from perception import PerceptionConfig, perceive
+from perception.stereo import arena_roi, sgbm_disparity
 
 # process-level settings compared by --compare-runtime: (retain_freed_memory, opencv_threads)
 VARIANTS = {"defaults": (True, 1), "no_retain": (False, 1), "no_runtime_tuning": (False, None)}
+
+
+def machine_probe(left: np.ndarray, right: np.ndarray, cfg: PerceptionConfig, scene: Any, calls: int = 7
+                  ) -> dict[str, float]:
+    """SGBM on the pair's window, alone and two at once (see the module docstring)."""
+    import threading
+
+    gl, gr = cv2.cvtColor(left, cv2.COLOR_RGB2GRAY), cv2.cvtColor(right, cv2.COLOR_RGB2GRAY)
+    roi = arena_roi(None, gl.shape, scene.disparity_range, 0)
+    before = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    try:
+        def one() -> float:
+            t0 = time.perf_counter()
+            sgbm_disparity(gl, gr, scene.disparity_range, cfg.stereo, roi)
+            return time.perf_counter() - t0
+
+        one()
+        alone = statistics.median(one() for _ in range(calls))
+        together: list[float] = []
+
+        def worker() -> None:
+            for _ in range(calls):
+                together.append(one())
+
+        threads = [threading.Thread(target=worker) for _ in range(2)]
+        for th in threads:
+            th.start()
+        for th in threads:
+            th.join()
+        both = statistics.median(together)
+    finally:
+        cv2.setNumThreads(before)
+    return {"sgbm_alone_ms": alone * 1000.0, "sgbm_two_at_once_ms": both * 1000.0,
+            "capacity_cores": 2.0 * alone / both}
 
 
 def measure(seeds: int, repeats: int, variant: str) -> dict[str, Any]:
@@ -51,7 +93,8 @@ def measure(seeds: int, repeats: int, variant: str) -> dict[str, Any]:
     totals: list[float] = []
     for left, right, cal, cfg in pairs:
         for _ in range(3):
-            perceive(left, right, cal, cfg)
+            scene = perceive(left, right, cal, cfg)
+    probe0 = machine_probe(pairs[0][0], pairs[0][1], pairs[0][3], scene)
     r0 = resource.getrusage(resource.RUSAGE_SELF)
     for left, right, cal, cfg in pairs:
         for _ in range(repeats):
@@ -62,6 +105,7 @@ def measure(seeds: int, repeats: int, variant: str) -> dict[str, Any]:
                 if k != "total":
                     stage_times.setdefault(k, []).append(v)
     r1 = resource.getrusage(resource.RUSAGE_SELF)
+    probe1 = machine_probe(pairs[0][0], pairs[0][1], pairs[0][3], scene)
     n = len(totals)
 
     def ms(values: list[float], q: float) -> float:
@@ -76,6 +120,7 @@ def measure(seeds: int, repeats: int, variant: str) -> dict[str, Any]:
             "per_call": {"user_ms": (r1.ru_utime - r0.ru_utime) / n * 1000.0,
                          "sys_ms": (r1.ru_stime - r0.ru_stime) / n * 1000.0,
                          "page_faults": (r1.ru_minflt - r0.ru_minflt) / n},
+            "machine_before": probe0, "machine_after": probe1,
             "target_ms": 80.0, "target_met": ms(totals, 50) <= 80.0}
 
 
@@ -90,6 +135,10 @@ def report(out: dict[str, Any]) -> None:
     pc = out["per_call"]
     print(f"per call: CPU {pc['user_ms']:.1f} ms user + {pc['sys_ms']:.1f} ms system, "
           f"{pc['page_faults']:.0f} page faults")
+    for when in ("before", "after"):
+        m = out[f"machine_{when}"]
+        print(f"machine {when}: SGBM {m['sgbm_alone_ms']:.1f} ms alone, {m['sgbm_two_at_once_ms']:.1f} ms two at "
+              f"once -> capacity {m['capacity_cores']:.2f} of 2 cores")
     t = out["total_ms"]
     print(f"{'total (wall)':<{width}}  {t['median']:9.1f}  {t['p90']:7.1f}   target <= 80 ms median: "
           f"{'met' if out['target_met'] else 'NOT met'}")
@@ -108,13 +157,15 @@ def compare(rounds: int, seeds: int, repeats: int) -> None:
                     results[variant].append(json.load(f))
     print(f"perception speed, {rounds} alternating rounds of fresh processes ({seeds} scenes x {repeats} calls each)")
     print(f"{'settings':<20} {'(retain, cv threads)':<22} {'median ms per round':<30} {'CPU ms/call':>11} "
-          f"{'faults/call':>11}")
+          f"{'faults/call':>11} {'capacity':>9}")
     for variant, outs in results.items():
         meds = [o["total_ms"]["median"] for o in outs]
         cpu = statistics.median(o["per_call"]["user_ms"] + o["per_call"]["sys_ms"] for o in outs)
         faults = statistics.median(o["per_call"]["page_faults"] for o in outs)
+        cap = statistics.median(0.5 * (o["machine_before"]["capacity_cores"] + o["machine_after"]["capacity_cores"])
+                                for o in outs)
         print(f"{variant:<20} {str(VARIANTS[variant]):<22} {' '.join(f'{m:5.1f}' for m in meds):<30} "
-              f"{cpu:11.1f} {faults:11.0f}")
+              f"{cpu:11.1f} {faults:11.0f} {cap:9.2f}")
 
 
 def main() -> None:

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+from numba import njit
 
 
 @dataclass(frozen=True)
@@ -28,10 +29,25 @@ class CornerSet:
     kept: np.ndarray  # (N,) bool: survived the elimination
 
 
+@njit(cache=True, nogil=True)
+def _disparity_image(d: np.ndarray, lo: np.float32, k: np.float32, out: np.ndarray) -> None:
+    rows, cols = d.shape
+    for r in range(rows):
+        for c in range(cols):
+            v = d[r, c]
+            x = (v - lo) * k if np.isfinite(v) else np.float32(0.0)
+            out[r, c] = np.uint8(min(max(x, np.float32(0.0)), np.float32(255.0)))
+
+
 def disparity_image(disparity_px: np.ndarray, d_lo: float, span_px: float) -> np.ndarray:
-    """I(p) = 255 (d - d_lo) / span, clipped, uint8; invalid pixels 0."""
-    d = np.where(np.isfinite(disparity_px), disparity_px, d_lo)
-    return np.clip((d - d_lo) * (255.0 / span_px), 0, 255).astype(np.uint8)
+    """I(p) = 255 (d - d_lo) / span, clipped, uint8 (float32 arithmetic, truncated); invalid pixels 0."""
+    d = np.asarray(disparity_px)
+    if d.dtype != np.float32 or d.ndim != 2:
+        d = np.where(np.isfinite(d), d, d_lo)
+        return np.clip((d - d_lo) * (255.0 / span_px), 0, 255).astype(np.uint8)
+    out = np.empty(d.shape, np.uint8)
+    _disparity_image(d, np.float32(d_lo), np.float32(255.0 / span_px), out)
+    return out
 
 
 def fast_corners(image_u8: np.ndarray, threshold: int, max_corners: int, mask: np.ndarray | None = None

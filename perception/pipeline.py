@@ -50,6 +50,7 @@ from perception.grid import GridSpec
 from perception.groundplane import GroundPlane, fit_ground_plane
 from perception.heightmap import build_height_map
 from perception.image_map import occupancy_grid, saturated_mask
+from perception.kernels import combine_disparity
 from perception.markers import MarkerDetection, StartPose, check_size, find_start, locate_marker, start_pose
 from perception.noise import noise_sigma
 from perception.runtime import opencv_threads, retain_freed_memory
@@ -251,6 +252,8 @@ class _SideResult:
     seg: Any = None
     band: np.ndarray | None = None
     t_segments: float = 0.0
+    sigma_n: float = 0.0  # image noise of the left image's window [grey levels]
+    t_prep: float = 0.0  # noise estimate and HSV conversion
 
 
 def _epipolar_only(left: np.ndarray, right: np.ndarray, gray_l: np.ndarray, gray_r: np.ndarray,
@@ -270,23 +273,39 @@ def _epipolar_only(left: np.ndarray, right: np.ndarray, gray_l: np.ndarray, gray
 
 
 class _SideTask:
-    """The second thread's first task: the epipolar check, then the segments. The check's result is
+    """The second thread's first task: the image noise, the left image in HSV (for the monocular
+    stages, which run after it), the epipolar check, then the segments. The check's result is
     published as soon as it is known (SGBM, on the main thread, needs it before the segments)."""
 
     def __init__(self) -> None:
         self.epipolar: Future[_SideResult] = Future()
+        self.hsv: np.ndarray | None = None
 
     def __call__(self, left: np.ndarray, right: np.ndarray, gray_l: np.ndarray, gray_r: np.ndarray,
-                 drange: DisparityRange, sp: Any, roi4: tuple[int, int, int, int], sigma_n: float,
+                 drange: DisparityRange, sp: Any, roi4: tuple[int, int, int, int],
                  d_ground: float | None, max_error_px: float) -> _SideResult:
         try:
-            first = _epipolar_only(left, right, gray_l, gray_r, drange, sp, roi4, max_error_px)
+            t0 = time.perf_counter()
+            v0, v1, u0, u1 = roi4
+            sigma_n = noise_sigma(gray_l[v0:v1, u0:u1])
+            self.hsv = cv2.cvtColor(left, cv2.COLOR_RGB2HSV_FULL)
+            t_prep = time.perf_counter() - t0
+            first = replace(_epipolar_only(left, right, gray_l, gray_r, drange, sp, roi4, max_error_px),
+                            sigma_n=sigma_n, t_prep=t_prep)
         except BaseException as err:
             self.epipolar.set_exception(err)
             raise
         self.epipolar.set_result(first)
         seg, t_seg, band = _segments(left, first.right, drange, sp, roi4, sigma_n, d_ground)
         return replace(first, seg=seg, band=band, t_segments=t_seg)
+
+
+def _after_side(part: Any, side: _SideTask, left: np.ndarray, gray: np.ndarray, transform: PixelWorldTransform,
+                config: PerceptionConfig, roi4: tuple[int, int, int, int]) -> dict[str, Any]:
+    """A monocular part, run after the side task (it reads the HSV image the side task made)."""
+    if side.hsv is None:
+        raise RuntimeError("the monocular stages ran before the side task converted the image to HSV")
+    return part(left, gray, side.hsv, transform, config, roi4)
 
 
 def _disparity_features(combined: np.ndarray, roi4: tuple[int, int, int, int], d_lo: float, span: float,
@@ -409,7 +428,6 @@ def _perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any
     shape = left.shape[:2]
     gray_l = cv2.cvtColor(left, cv2.COLOR_RGB2GRAY)
     gray_r = cv2.cvtColor(right, cv2.COLOR_RGB2GRAY)
-    hsv = cv2.cvtColor(left, cv2.COLOR_RGB2HSV_FULL)
     height_source = "calibration"
     cam_h = cal.camera_height_m
     if cam_h is None and cal.left_pose is not None:
@@ -438,7 +456,6 @@ def _perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any
     roi5 = arena_roi(bbox, shape, drange, pad)
     roi4 = (roi5[0], roi5[1], roi5[3], roi5[4])
     v0, v1, u0, u1 = roi4
-    sigma_n = noise_sigma(gray_l[v0:v1, u0:u1])
     t = tick("setup", t)
 
 
@@ -449,12 +466,11 @@ def _perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any
     # result is the one of the sequential order (check, correct, match) either way.
     pool = _executor() if cfg.parallel else None
     d_ground_known = transform.fx * transform.baseline_m / max(cam_h, 1e-6) if cam_h is not None else None
-    side_args = (left, right, gray_l, gray_r, drange, sp, roi4, sigma_n, d_ground_known, cfg.max_epipolar_error_px)
+    side_args = (left, right, gray_l, gray_r, drange, sp, roi4, d_ground_known, cfg.max_epipolar_error_px)
     side_task = _SideTask()
     side_future = pool.submit(side_task, *side_args) if pool is not None else None
-    mono_args = (left, gray_l, hsv, transform, cfg, roi4)
-    mono_futures = [pool.submit(part, *mono_args) for part in _MONO_PARTS] \
-        if (pool is not None and cam_h is not None) else None
+    mono_futures = [pool.submit(_after_side, part, side_task, left, gray_l, transform, cfg, roi4)
+                    for part in _MONO_PARTS] if (pool is not None and cam_h is not None) else None
     t = tick("setup", t)
 
     side: _SideResult | None = None
@@ -474,10 +490,10 @@ def _perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any
         if first.gray_r is not gray_r:  # the check re-aligned the right image: match it again
             raw = sgbm_disparity(gray_l, first.gray_r, drange, sp, roi5)
             t = tick("sgbm", t)
-        right, gray_r = first.right, first.gray_r
+        right, gray_r, sigma_n = first.right, first.gray_r, first.sigma_n
     else:
         assert side is not None
-        right, gray_r = side.right, side.gray_r
+        right, gray_r, sigma_n = side.right, side.gray_r, side.sigma_n
     min_texture = sp.min_texture + 0.5 * sigma_n * sigma_n
     if sp.subpixel:
         ref = refine_disparity(gray_l, gray_r, raw, sp.subpixel_window_px, min_texture, sp.subpixel_smoothing_px,
@@ -491,6 +507,7 @@ def _perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any
         side = side_future.result()
     epi = side.epi
     timings["epipolar"] = side.t_epipolar
+    timings["noise_hsv"] = side.t_prep
     timings["segments"] = side.t_segments
     seg, band_seg = side.seg, side.band
     t = tick("wait_segments", t)
@@ -515,12 +532,11 @@ def _perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any
     win = (slice(v0, v1), slice(u0, u1))
     combined = np.full(shape, np.nan, np.float32)
     if seg is not None and band is not None:
-        seg_w = seg.disparity_px[win]
-        combined[win] = np.where(np.isfinite(seg_w), seg_w, np.where(band[win], np.float32(np.nan), disp[win]))
+        n_valid = combine_disparity(seg.disparity_px[win], band[win], disp[win], arena_px[win], combined[win])
     else:
         combined[win] = disp[win]
-
-    valid_fraction = float(np.count_nonzero(np.isfinite(combined[win]) & arena_px[win])) / n_arena
+        n_valid = int(np.count_nonzero(np.isfinite(combined[win]) & arena_px[win]))
+    valid_fraction = float(n_valid) / n_arena
 
     # height map, ground plane, traversability ---------------------------------------------------------
     # only pixels that show the arena count (off it, e.g. a uniform background, matches are noise)
@@ -594,7 +610,7 @@ def _perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any
         for fut in mono_futures:
             mono.update(fut.result())
     else:
-        mono = _monocular(*mono_args)
+        mono = _monocular(left, gray_l, side_task.hsv, transform, cfg, roi4)
     for k in ("marker", "goal", "features_image", "image_map"):
         timings[k] = timings.get(k, 0.0) + mono[f"t_{k}"]
     t = tick("wait_monocular", t)

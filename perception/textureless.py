@@ -23,6 +23,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from perception.kernels import label_lookup
+
 
 @dataclass(frozen=True)
 class Segment:
@@ -91,7 +93,7 @@ def segment_disparity(left_rgb: np.ndarray, right_rgb: np.ndarray, d_min: float,
     big = area_ >= min_area_px
     big[0] = False
     # one pixel wider: the 3x3 flatness test misses a flat region's own rim
-    flat_out[v0:v1, u0:u1] = cv2.dilate(big[lab_l].astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
+    flat_out[v0:v1, u0:u1] = cv2.dilate(label_lookup(big, lab_l).astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
     cand = np.flatnonzero((area_ >= min_area_px) & (x_ > 0) & (y_ > 0) & (x_ + bw_ < cols_c) & (y_ + bh_ < rows_c))
     for k in cand[cand > 0]:
         x, y, bw, bh, area = (int(v) for v in stats_l[k])

@@ -36,6 +36,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from perception.kernels import label_lookup
+
 # reason bits of TraversabilityMap.reasons
 SLOPE, STEP, ROUGH, ELEVATION, UNKNOWN = 1, 2, 4, 8, 16
 
@@ -64,7 +66,7 @@ def _drop_small(mask: np.ndarray, min_cells: float) -> np.ndarray:
     n, lab, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
     keep = np.zeros(n, bool)
     keep[1:] = stats[1:, cv2.CC_STAT_AREA] >= min_cells
-    return keep[lab]
+    return label_lookup(keep, lab)
 
 
 def _extend_rims(core: np.ndarray, seeds: np.ndarray, height: np.ndarray, grad: np.ndarray, cell_m: float,
