@@ -483,8 +483,8 @@ def _perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any
     raw = sgbm_disparity(gray_l, side.gray_r if side is not None else gray_r, drange, sp, roi5)
     t = tick("sgbm", t)
     if side_future is not None:
-        if side_future.cancel():  # the pool had not started it: run it here rather than wait
-            side = side_task(*side_args)
+        # (not cancelled and run here when the pool has not started it yet: the monocular parts
+        # queued behind it need what it computes first)
         first = side_task.epipolar.result()
         t = tick("wait_epipolar", t)
         if first.gray_r is not gray_r:  # the check re-aligned the right image: match it again

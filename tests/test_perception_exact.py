@@ -142,3 +142,28 @@ def test_subpixel_scratch_reuse_leaves_no_trace(pairs: dict) -> None:
     assert np.array_equal(reused.disparity_px, fresh[0].disparity_px, equal_nan=True)
     assert reused.median_residual_px == fresh[0].median_residual_px
     assert np.isfinite(reused.disparity_px[300:420, 250:390]).mean() > 0.5
+
+
+def test_a_late_second_thread_changes_nothing(pairs: dict, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The second thread may start late, after SGBM is done here. perceive then waits for it, in
+    order, and gives the same model. (Before, it ran the side task here instead and the monocular
+    parts queued behind it could start before the HSV image they read existed.)"""
+    import time
+
+    import perception.pipeline as pipeline
+
+    left, right, cal, cfg = pairs["plain"]
+    ref = perceive(left, right, cal, dataclasses.replace(cfg, parallel=False))
+    gate = threading.Event()
+    original = pipeline._SideTask.__call__
+
+    def side_task_that_opens_the_gate(self, *args):  # noqa: ANN001, ANN002, ANN202
+        gate.set()  # the worker, wherever it is, may go on to the next queued task
+        time.sleep(0.05)  # ... while this side task is still running
+        return original(self, *args)
+
+    monkeypatch.setattr(pipeline._SideTask, "__call__", side_task_that_opens_the_gate)
+    blocker = pipeline._executor().submit(gate.wait, 1.0)  # the worker is busy until the gate opens
+    late = perceive(left, right, cal, cfg)
+    assert blocker.done()
+    assert _differences(ref, late) == []
