@@ -17,6 +17,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 
 @dataclass(frozen=True)
@@ -43,6 +44,13 @@ class GroundPlane:
                 "inlier_fraction": self.inlier_fraction, "tilt_deg": self.tilt_deg}
 
 
+@njit(cache=True, nogil=True)
+def _median(values: np.ndarray) -> float:
+    """np.median of a 1-D float64 array (the same value: the middle one, or the mean of the two
+    middle ones), compiled: the fit takes a dozen medians of a few thousand values."""
+    return np.median(values)
+
+
 def fit_ground_plane(xs: np.ndarray, ys: np.ndarray, zs: np.ndarray, iterations: int = 6,
                      max_points: int = 6000) -> GroundPlane | None:
     """Robust plane through points (1-D arrays); None with fewer than 3 points.
@@ -59,12 +67,12 @@ def fit_ground_plane(xs: np.ndarray, ys: np.ndarray, zs: np.ndarray, iterations:
         k = int(np.ceil(x.size / max_points))
         x, y, z = x[::k], y[::k], z[::k]
     design = np.stack([np.ones_like(x), x, y], axis=1)
-    coef = np.array([np.median(z), 0.0, 0.0])
+    coef = np.array([_median(z), 0.0, 0.0])
     w = np.ones_like(z)
     s = 1.0
     for _ in range(iterations):
         r = z - design @ coef
-        s = max(1.4826 * float(np.median(np.abs(r - np.median(r)))), 1e-4)
+        s = max(1.4826 * float(_median(np.abs(r - _median(r)))), 1e-4)
         u = r / (4.685 * s)
         w = np.where(np.abs(u) < 1.0, (1.0 - u * u) ** 2, 0.0)
         if w.sum() < 3:
@@ -76,5 +84,5 @@ def fit_ground_plane(xs: np.ndarray, ys: np.ndarray, zs: np.ndarray, iterations:
             break
     r = z - design @ coef
     inl = np.abs(r) < 4.685 * s
-    sigma = 1.4826 * float(np.median(np.abs(r[inl]))) if inl.any() else float("nan")
+    sigma = 1.4826 * float(_median(np.abs(r[inl]))) if inl.any() else float("nan")
     return GroundPlane(float(coef[0]), float(coef[1]), float(coef[2]), sigma, float(inl.mean()))

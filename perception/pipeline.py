@@ -309,9 +309,11 @@ def _after_side(part: Any, side: _SideTask, left: np.ndarray, gray: np.ndarray, 
 
 
 def _disparity_features(combined: np.ndarray, roi4: tuple[int, int, int, int], d_lo: float, span: float,
-                        interior: np.ndarray, f: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
+                        interior: np.ndarray, f: Any, focal_baseline: float
+                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
     """From the final disparity: I(p) (5x5 median), its validity (5x5 median), FAST corners on it
-    inside the arena's interior, its Canny edges there; and the time taken."""
+    inside the arena's interior, its Canny edges there, the depth [m] (float32, NaN outside the
+    matched window and where invalid); and the time taken."""
     t0 = time.perf_counter()
     v0, v1, u0, u1 = roi4
     shape = combined.shape
@@ -326,7 +328,10 @@ def _disparity_features(combined: np.ndarray, roi4: tuple[int, int, int, int], d
     dvalid_s[win] = cv2.medianBlur(dvalid.astype(np.uint8) * 255, 5) > 0
     disp_edges = np.zeros(shape, bool)
     disp_edges[win] = canny_edges(dsmooth[win], None, 0.0, f.canny_low, f.canny_high) & interior[win]
-    return dsmooth, dvalid_s, disp_corners, disp_edges, time.perf_counter() - t0
+    depth = np.full(shape, np.nan, np.float32)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        depth[win] = np.float32(focal_baseline) / combined[win]
+    return dsmooth, dvalid_s, disp_corners, disp_edges, depth, time.perf_counter() - t0
 
 
 def _image_side(saturated: np.ndarray, edges: np.ndarray, goal_px: np.ndarray, ugv_px: np.ndarray,
@@ -577,7 +582,7 @@ def _perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any
     margin = 2 * max(sp.subpixel_window_px)
     # features inside the arena only, away from its outline (the edge of the survey, not an obstacle)
     interior = cv2.erode(arena_px.astype(np.uint8), np.ones((2 * margin + 1, 2 * margin + 1), np.uint8)) > 0
-    dfeat_args = (combined, roi4, d_lo, span, interior, f)
+    dfeat_args = (combined, roi4, d_lo, span, interior, f, transform.fx * transform.baseline_m)
     dfeat_future = pool.submit(_disparity_features, *dfeat_args) if pool is not None else None
     t = tick("features_corners", t)
     stereo_ok = valid_fraction >= cfg.min_valid_fraction and plane is not None
@@ -658,9 +663,9 @@ def _perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any
 
     # features ------------------------------------------------------------------------------------------
     if dfeat_future is not None:
-        dsmooth, dvalid_s, disp_corners, disp_edges, t_dfeat = dfeat_future.result()
+        dsmooth, dvalid_s, disp_corners, disp_edges, depth, t_dfeat = dfeat_future.result()
     else:
-        dsmooth, dvalid_s, disp_corners, disp_edges, t_dfeat = _disparity_features(*dfeat_args)
+        dsmooth, dvalid_s, disp_corners, disp_edges, depth, t_dfeat = _disparity_features(*dfeat_args)
     timings["features_corners"] = timings.get("features_corners", 0.0) + t_dfeat
     t = tick("wait_features", t)
     img_corners = mono["image_corners"]
@@ -752,10 +757,6 @@ def _perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any
     reliability = Reliability(valid_fraction, med_res, sigma_n, epi, offset, tilt,
                               tmap.noise_m if tmap is not None else float("nan"), height_source, tuple(flags))
     status["reliability"] = "ok" if not flags else "unreliable: " + ", ".join(flags)
-    # depth of the final disparity (after any re-levelling), float32, inside the matched window
-    depth = np.full(shape, np.nan, np.float32)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        depth[v0:v1, u0:u1] = np.float32(transform.fx * transform.baseline_m) / combined[v0:v1, u0:u1]
     t = tick("reliability", t)
     timings["total"] = time.perf_counter() - t_all
 
