@@ -11,7 +11,7 @@ about 1.3). The probe times one SGBM call on the first pair alone, then two at o
 (OpenCV single-threaded, the GIL released): "capacity" = 2 x alone / together, 2.0 meaning two
 free cores. It runs before and after the timed calls.
 
-``--compare-runtime`` runs the benchmark in fresh processes, alternating, with perception's two
+``--compare-runtime`` runs the benchmark in fresh processes, alternating, with perception's
 process-level settings (perception/runtime.py) on and off, and prints them side by side: they are
 process-wide, so they cannot be compared inside one process.
 
@@ -40,8 +40,8 @@ import envs  # noqa: F401  (registers StereoPath-v0)
 from perception import PerceptionConfig, perceive
 from perception.stereo import arena_roi, sgbm_disparity
 
-# process-level settings compared by --compare-runtime: (retain_freed_memory, opencv_threads)
-VARIANTS = {"defaults": (True, 1), "no_retain": (False, 1), "no_runtime_tuning": (False, None)}
+# process-level settings compared by --compare-runtime: (retain_freed_memory, opencv_threads, blas_threads)
+VARIANTS = {"defaults": (True, 1, 1), "no_thread_limits": (True, None, None), "no_runtime_tuning": (False, None, None)}
 
 
 def machine_probe(left: np.ndarray, right: np.ndarray, cfg: PerceptionConfig, scene: Any, calls: int = 7
@@ -80,12 +80,13 @@ def machine_probe(left: np.ndarray, right: np.ndarray, cfg: PerceptionConfig, sc
 
 
 def measure(seeds: int, repeats: int, variant: str) -> dict[str, Any]:
-    retain, threads = VARIANTS[variant]
+    retain, cv_threads, blas = VARIANTS[variant]
     env = gym.make("StereoPath-v0")
     pairs = []
     for seed in range(seeds):
         obs, info = env.reset(seed=seed)
-        cfg = PerceptionConfig.from_ugv_info(info["ugv"], retain_freed_memory=retain, opencv_threads=threads)
+        cfg = PerceptionConfig.from_ugv_info(info["ugv"], retain_freed_memory=retain, opencv_threads=cv_threads,
+                                             blas_threads=blas)
         pairs.append((obs["left"], obs["right"], info["calibration"], cfg))
     env.close()
 
@@ -156,7 +157,7 @@ def compare(rounds: int, seeds: int, repeats: int) -> None:
                 with open(path) as f:
                     results[variant].append(json.load(f))
     print(f"perception speed, {rounds} alternating rounds of fresh processes ({seeds} scenes x {repeats} calls each)")
-    print(f"{'settings':<20} {'(retain, cv threads)':<22} {'median ms per round':<30} {'CPU ms/call':>11} "
+    print(f"{'settings':<20} {'(retain, cv, blas)':<22} {'median ms per round':<30} {'CPU ms/call':>11} "
           f"{'faults/call':>11} {'capacity':>9}")
     for variant, outs in results.items():
         meds = [o["total_ms"]["median"] for o in outs]

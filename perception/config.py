@@ -265,8 +265,9 @@ class PerceptionConfig:
     ``parallel``: the epipolar check, the untextured segments and the monocular stages run on a
     second thread beside SGBM and the sub-pixel step (the results are identical either way).
     ``retain_freed_memory``: on the first call, ask glibc to keep freed memory mapped for the next
-    call (process-wide). ``opencv_threads``: OpenCV's thread count while ``perceive`` runs (restored
-    after; None leaves it alone). :mod:`perception.runtime` says why both and what they cost.
+    call (process-wide). ``opencv_threads`` / ``blas_threads``: OpenCV's and numpy's BLAS thread
+    counts while ``perceive`` runs (restored after; None leaves them alone).
+    :mod:`perception.runtime` says why and what they cost.
     """
 
     arena_size_m: float | None = 10.0
@@ -283,6 +284,7 @@ class PerceptionConfig:
     parallel: bool = True  # run the epipolar check, the segments and the monocular stages on a second thread
     retain_freed_memory: bool = True  # process-wide glibc mallopt on first use (perception/runtime.py)
     opencv_threads: int | None = 1  # OpenCV's threads while perceive runs (None: OpenCV's own setting)
+    blas_threads: int | None = 1  # numpy's (Open)BLAS threads while perceive runs (None: left alone)
 
     def __post_init__(self) -> None:
         if self.arena_size_m is not None:
@@ -302,8 +304,9 @@ class PerceptionConfig:
         for name in ("parallel", "retain_freed_memory"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name}={getattr(self, name)!r} must be True or False")
-        if self.opencv_threads is not None:
-            _num("opencv_threads", self.opencv_threads, 1, 256, integer=True)
+        for name in ("opencv_threads", "blas_threads"):
+            if getattr(self, name) is not None:
+                _num(name, getattr(self, name), 1, 256, integer=True)
 
     @classmethod
     def from_ugv_info(cls, ugv: Mapping[str, Any], **overrides: Any) -> PerceptionConfig:

@@ -53,7 +53,7 @@ from perception.image_map import occupancy_grid, saturated_mask
 from perception.kernels import combine_disparity
 from perception.markers import MarkerDetection, StartPose, check_size, find_start, locate_marker, start_pose
 from perception.noise import noise_sigma
-from perception.runtime import opencv_threads, retain_freed_memory
+from perception.runtime import blas_threads, opencv_threads, retain_freed_memory
 from perception.scene import Reliability, SceneFeatures, SceneModel
 from perception.stereo import DisparityRange, arena_roi, derive_range, sgbm_disparity
 from perception.subpixel import refine_disparity
@@ -413,7 +413,7 @@ def perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any]
         raise ValueError(f"config must be a PerceptionConfig, got {type(cfg).__name__}")
     if cfg.retain_freed_memory:
         retain_freed_memory()
-    with opencv_threads(cfg.opencv_threads):
+    with opencv_threads(cfg.opencv_threads), blas_threads(cfg.blas_threads):
         return _perceive(left, right, calibration, cfg)
 
 

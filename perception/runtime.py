@@ -1,4 +1,4 @@
-"""Process-level settings that perception's speed depends on: the allocator and OpenCV's threads.
+"""Process-level settings that perception's speed depends on: the allocator, OpenCV's and BLAS's threads.
 
 Both are process-wide, so each is applied only when the config asks for it (on by default) and
 each says what it changes.
@@ -35,6 +35,14 @@ the benchmark's process the difference stayed within this machine's noise. So Op
 concurrent calls share one setting (the first sets it, the last restores it). OpenCV's results do
 not depend on its thread count (SGBM's 3-way mode included: checked for 1 to 8 threads, and
 ``tests/test_perception_exact.py`` compares whole scene models).
+
+numpy's BLAS threads (:func:`blas_threads`): the same reasoning for OpenBLAS, whose pool threads
+spin after the small matrix products of the geometry (rays, plane fits, the marker's alignment).
+In a perception-only process, alternating runs took 85-92 ms with one BLAS thread against
+94-102 ms with OpenBLAS's default, with less CPU time; in the benchmark's process the difference
+stayed within the noise. It is set through OpenBLAS's own setter, found among the loaded libraries
+(numpy's wheels bundle OpenBLAS); without one, nothing is changed. One BLAS thread also makes the
+products independent of the machine's core count.
 """
 
 from __future__ import annotations
@@ -42,10 +50,11 @@ from __future__ import annotations
 import ctypes
 import platform
 import threading
-from collections.abc import Iterator
-from contextlib import contextmanager
+from collections.abc import Callable, Iterator
+from contextlib import AbstractContextManager, contextmanager, nullcontext
 
 import cv2
+import numpy as np
 
 M_TRIM_THRESHOLD = -1  # glibc's mallopt parameter numbers (malloc.h)
 M_MMAP_THRESHOLD = -3
@@ -81,28 +90,93 @@ def _apply() -> tuple[bool, str]:
     return True, f"M_MMAP_THRESHOLD={MMAP_THRESHOLD_BYTES} B, M_TRIM_THRESHOLD={TRIM_THRESHOLD_BYTES} B"
 
 
-_cv_lock = threading.Lock()
-_cv_users = 0
-_cv_saved = 0
+class _ScopedCount:
+    """A process-wide thread count, set while at least one block asks for it and restored when the
+    last such block ends (concurrent ``perceive`` calls share one setting)."""
+
+    def __init__(self, get: Callable[[], int], set_: Callable[[int], None]) -> None:
+        self._get, self._set = get, set_
+        self._lock = threading.Lock()
+        self._users = 0
+        self._saved = 0
+
+    @contextmanager
+    def limit(self, n: int | None) -> Iterator[None]:
+        if n is None:
+            yield
+            return
+        with self._lock:
+            if self._users == 0:
+                self._saved = self._get()
+                if self._saved != n:
+                    self._set(n)
+            self._users += 1
+        try:
+            yield
+        finally:
+            with self._lock:
+                self._users -= 1
+                if self._users == 0 and self._get() != self._saved:
+                    self._set(self._saved)
 
 
-@contextmanager
-def opencv_threads(n: int | None) -> Iterator[None]:
+_OPENCV = _ScopedCount(cv2.getNumThreads, cv2.setNumThreads)
+
+
+def opencv_threads(n: int | None) -> AbstractContextManager[None]:
     """OpenCV's thread count set to ``n`` inside the block (``None``: left as it is)."""
-    global _cv_users, _cv_saved
-    if n is None:
-        yield
-        return
-    with _cv_lock:
-        if _cv_users == 0:
-            _cv_saved = cv2.getNumThreads()
-            if _cv_saved != n:
-                cv2.setNumThreads(n)
-        _cv_users += 1
+    return _OPENCV.limit(n)
+
+
+# OpenBLAS (numpy's BLAS in its PyPI wheels) under the names its builds export
+_OPENBLAS_SYMBOLS = (("scipy_openblas_get_num_threads64_", "scipy_openblas_set_num_threads64_"),
+                     ("scipy_openblas_get_num_threads", "scipy_openblas_set_num_threads"),
+                     ("openblas_get_num_threads64_", "openblas_set_num_threads64_"),
+                     ("openblas_get_num_threads", "openblas_set_num_threads"))
+_blas: _ScopedCount | None = None
+_blas_why = ""
+_blas_lock = threading.Lock()
+
+
+def _find_openblas() -> tuple[_ScopedCount | None, str]:
+    """numpy's OpenBLAS, looked up among the libraries mapped into this process (Linux)."""
     try:
-        yield
-    finally:
-        with _cv_lock:
-            _cv_users -= 1
-            if _cv_users == 0 and cv2.getNumThreads() != _cv_saved:
-                cv2.setNumThreads(_cv_saved)
+        with open("/proc/self/maps") as f:
+            paths = sorted({line.split()[-1] for line in f if "openblas" in line.lower() and "/" in line})
+    except OSError as err:
+        return None, f"cannot list the loaded libraries: {err}"
+    for path in paths:
+        try:
+            lib = ctypes.CDLL(path)
+        except OSError:
+            continue
+        for get_name, set_name in _OPENBLAS_SYMBOLS:
+            if hasattr(lib, get_name) and hasattr(lib, set_name):
+                get_fn, set_fn = getattr(lib, get_name), getattr(lib, set_name)
+                get_fn.restype, get_fn.argtypes = ctypes.c_int, ()
+                set_fn.restype, set_fn.argtypes = None, (ctypes.c_int,)
+                return _ScopedCount(get_fn, set_fn), f"{set_name} in {path}"
+    return None, "no OpenBLAS with a thread-count setter is loaded: BLAS threads left alone"
+
+
+def _blas_controller() -> _ScopedCount | None:
+    global _blas, _blas_why
+    with _blas_lock:
+        if not _blas_why:
+            np.zeros(1) @ np.zeros(1)  # numpy maps its BLAS on import; this makes sure it is loaded
+            _blas, _blas_why = _find_openblas()
+        return _blas
+
+
+def blas_threads(n: int | None) -> AbstractContextManager[None]:
+    """numpy's BLAS thread count set to ``n`` inside the block (``None``, or no OpenBLAS: left alone)."""
+    if n is None:
+        return nullcontext()
+    blas = _blas_controller()
+    return blas.limit(n) if blas is not None else nullcontext()
+
+
+def blas_threads_info() -> str:
+    """Which setter :func:`blas_threads` uses, or why there is none."""
+    _blas_controller()
+    return _blas_why

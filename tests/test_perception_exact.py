@@ -18,7 +18,7 @@ gym = pytest.importorskip("gymnasium")
 pytest.importorskip("envs")
 
 from perception import PerceptionConfig, perceive  # noqa: E402
-from perception.runtime import opencv_threads, retain_freed_memory  # noqa: E402
+from perception.runtime import blas_threads, blas_threads_info, opencv_threads, retain_freed_memory  # noqa: E402
 from perception.subpixel import refine_disparity  # noqa: E402
 
 
@@ -77,6 +77,7 @@ def test_parallel_sequential_and_repeated_calls_are_bit_identical(pairs: dict, n
         "opencv_default_threads": dataclasses.replace(cfg, opencv_threads=None),
         "opencv_2_threads": dataclasses.replace(cfg, opencv_threads=2),
         "no_retain": dataclasses.replace(cfg, retain_freed_memory=False),
+        "blas_default_threads": dataclasses.replace(cfg, blas_threads=None),
     }
     for label, c in variants.items():
         assert _differences(ref, perceive(left, right, cal, c)) == [], label
@@ -112,6 +113,24 @@ def test_opencv_thread_count_is_restored_and_shared_by_concurrent_calls(pairs: d
         cv2.setNumThreads(before)
 
 
+def test_blas_thread_count_is_restored() -> None:
+    from perception import runtime
+
+    info = blas_threads_info()
+    if runtime._blas is None:
+        pytest.skip(info)
+    get = runtime._blas._get
+    before = get()
+    with blas_threads(1):
+        assert get() == 1
+        with blas_threads(1):
+            assert get() == 1
+        assert get() == 1
+    assert get() == before
+    with blas_threads(None):
+        assert get() == before
+
+
 def test_retain_freed_memory_is_idempotent_and_explains_itself() -> None:
     first = retain_freed_memory()
     assert retain_freed_memory() == first
@@ -120,7 +139,8 @@ def test_retain_freed_memory_is_idempotent_and_explains_itself() -> None:
 
 
 @pytest.mark.parametrize(("field", "value"), [("parallel", "yes"), ("retain_freed_memory", 1),
-                                              ("opencv_threads", 0), ("opencv_threads", 2.0)])
+                                              ("opencv_threads", 0), ("opencv_threads", 2.0),
+                                              ("blas_threads", -1), ("blas_threads", "1")])
 def test_runtime_fields_are_validated(field: str, value: object) -> None:
     with pytest.raises(ValueError, match=field):
         PerceptionConfig(**{field: value})
