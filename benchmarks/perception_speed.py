@@ -8,8 +8,8 @@ wall time); "total" is the wall time of the call. Also printed per call: CPU tim
 The machine's state is printed beside the figures: this 2-core machine shares its host, and how
 much of the second core it gives varies over minutes (seen: from about 1.9 cores' worth down to
 about 1.3). The probe times one SGBM call on the first pair alone, then two at once in two threads
-(OpenCV single-threaded, the GIL released): "capacity" = 2 x alone / together, 2.0 meaning two
-free cores. It runs before and after the timed calls.
+(OpenCV single-threaded, the GIL released): "capacity" = 2 x alone / together (medians over the
+rounds), 2.0 meaning two free cores. A probe round runs after every 5 timed calls.
 
 ``--compare-runtime`` runs the benchmark in fresh processes, alternating, with perception's
 process-level settings (perception/runtime.py) on and off, and prints them side by side: they are
@@ -44,39 +44,41 @@ from perception.stereo import arena_roi, sgbm_disparity
 VARIANTS = {"defaults": (True, 1, 1), "no_thread_limits": (True, None, None), "no_runtime_tuning": (False, None, None)}
 
 
-def machine_probe(left: np.ndarray, right: np.ndarray, cfg: PerceptionConfig, scene: Any, calls: int = 7
-                  ) -> dict[str, float]:
-    """SGBM on the pair's window, alone and two at once (see the module docstring)."""
-    import threading
+class MachineProbe:
+    """SGBM on the first pair's whole frame, one call alone and then two at once in two threads
+    (OpenCV single-threaded, the GIL released); a round runs after every few timed calls."""
 
-    gl, gr = cv2.cvtColor(left, cv2.COLOR_RGB2GRAY), cv2.cvtColor(right, cv2.COLOR_RGB2GRAY)
-    roi = arena_roi(None, gl.shape, scene.disparity_range, 0)
-    before = cv2.getNumThreads()
-    cv2.setNumThreads(1)
-    try:
-        def one() -> float:
-            t0 = time.perf_counter()
-            sgbm_disparity(gl, gr, scene.disparity_range, cfg.stereo, roi)
-            return time.perf_counter() - t0
+    def __init__(self, left: np.ndarray, right: np.ndarray, cfg: PerceptionConfig, scene: Any) -> None:
+        self._gl, self._gr = cv2.cvtColor(left, cv2.COLOR_RGB2GRAY), cv2.cvtColor(right, cv2.COLOR_RGB2GRAY)
+        self._roi = arena_roi(None, self._gl.shape, scene.disparity_range, 0)
+        self._rng, self._stereo = scene.disparity_range, cfg.stereo
+        self.alone: list[float] = []
+        self.together: list[float] = []
 
-        one()
-        alone = statistics.median(one() for _ in range(calls))
-        together: list[float] = []
+    def _one(self, out: list[float]) -> None:
+        t0 = time.perf_counter()
+        sgbm_disparity(self._gl, self._gr, self._rng, self._stereo, self._roi)
+        out.append(time.perf_counter() - t0)
 
-        def worker() -> None:
-            for _ in range(calls):
-                together.append(one())
+    def round(self) -> None:
+        import threading
 
-        threads = [threading.Thread(target=worker) for _ in range(2)]
-        for th in threads:
-            th.start()
-        for th in threads:
-            th.join()
-        both = statistics.median(together)
-    finally:
-        cv2.setNumThreads(before)
-    return {"sgbm_alone_ms": alone * 1000.0, "sgbm_two_at_once_ms": both * 1000.0,
-            "capacity_cores": 2.0 * alone / both}
+        before = cv2.getNumThreads()
+        cv2.setNumThreads(1)
+        try:
+            self._one(self.alone)
+            threads = [threading.Thread(target=self._one, args=(self.together,)) for _ in range(2)]
+            for th in threads:
+                th.start()
+            for th in threads:
+                th.join()
+        finally:
+            cv2.setNumThreads(before)
+
+    def summary(self) -> dict[str, float]:
+        alone, both = statistics.median(self.alone), statistics.median(self.together)
+        return {"rounds": len(self.alone), "sgbm_alone_ms": alone * 1000.0, "sgbm_two_at_once_ms": both * 1000.0,
+                "capacity_cores": 2.0 * alone / both}
 
 
 def measure(seeds: int, repeats: int, variant: str) -> dict[str, Any]:
@@ -95,18 +97,24 @@ def measure(seeds: int, repeats: int, variant: str) -> dict[str, Any]:
     for left, right, cal, cfg in pairs:
         for _ in range(3):
             scene = perceive(left, right, cal, cfg)
-    probe0 = machine_probe(pairs[0][0], pairs[0][1], pairs[0][3], scene)
-    r0 = resource.getrusage(resource.RUSAGE_SELF)
+    probe = MachineProbe(pairs[0][0], pairs[0][1], pairs[0][3], scene)
+    probe.round()
+    user = system = faults = 0.0
     for left, right, cal, cfg in pairs:
         for _ in range(repeats):
+            r0 = resource.getrusage(resource.RUSAGE_SELF)
             t0 = time.perf_counter()
             scene = perceive(left, right, cal, cfg)
             totals.append(time.perf_counter() - t0)
+            r1 = resource.getrusage(resource.RUSAGE_SELF)
+            user += r1.ru_utime - r0.ru_utime
+            system += r1.ru_stime - r0.ru_stime
+            faults += r1.ru_minflt - r0.ru_minflt
             for k, v in scene.timings_s.items():
                 if k != "total":
                     stage_times.setdefault(k, []).append(v)
-    r1 = resource.getrusage(resource.RUSAGE_SELF)
-    probe1 = machine_probe(pairs[0][0], pairs[0][1], pairs[0][3], scene)
+            if len(totals) % 5 == 0:
+                probe.round()
     n = len(totals)
 
     def ms(values: list[float], q: float) -> float:
@@ -118,10 +126,8 @@ def measure(seeds: int, repeats: int, variant: str) -> dict[str, Any]:
             "stages_ms": {name: {"median": med, "p90": p90} for name, med, p90 in rows},
             "total_ms": {"median": ms(totals, 50), "p90": ms(totals, 90), "min": min(totals) * 1000.0,
                          "mean": statistics.fmean(totals) * 1000.0},
-            "per_call": {"user_ms": (r1.ru_utime - r0.ru_utime) / n * 1000.0,
-                         "sys_ms": (r1.ru_stime - r0.ru_stime) / n * 1000.0,
-                         "page_faults": (r1.ru_minflt - r0.ru_minflt) / n},
-            "machine_before": probe0, "machine_after": probe1,
+            "per_call": {"user_ms": user / n * 1000.0, "sys_ms": system / n * 1000.0, "page_faults": faults / n},
+            "machine": probe.summary(),
             "target_ms": 80.0, "target_met": ms(totals, 50) <= 80.0}
 
 
@@ -136,13 +142,14 @@ def report(out: dict[str, Any]) -> None:
     pc = out["per_call"]
     print(f"per call: CPU {pc['user_ms']:.1f} ms user + {pc['sys_ms']:.1f} ms system, "
           f"{pc['page_faults']:.0f} page faults")
-    for when in ("before", "after"):
-        m = out[f"machine_{when}"]
-        print(f"machine {when}: SGBM {m['sgbm_alone_ms']:.1f} ms alone, {m['sgbm_two_at_once_ms']:.1f} ms two at "
-              f"once -> capacity {m['capacity_cores']:.2f} of 2 cores")
+    m = out["machine"]
+    print(f"machine, {m['rounds']} probe rounds among the calls: SGBM (whole frame) {m['sgbm_alone_ms']:.1f} ms alone, "
+          f"{m['sgbm_two_at_once_ms']:.1f} ms two at once -> capacity {m['capacity_cores']:.2f} of 2 cores")
     t = out["total_ms"]
+    note = "" if m["capacity_cores"] >= 1.7 else \
+        f" (the host left {m['capacity_cores']:.2f} of the 2 cores: see the module docstring)"
     print(f"{'total (wall)':<{width}}  {t['median']:9.1f}  {t['p90']:7.1f}   target <= 80 ms median: "
-          f"{'met' if out['target_met'] else 'NOT met'}")
+          f"{'met' if out['target_met'] else 'NOT met'}{note}")
 
 
 def compare(rounds: int, seeds: int, repeats: int) -> None:
@@ -163,8 +170,7 @@ def compare(rounds: int, seeds: int, repeats: int) -> None:
         meds = [o["total_ms"]["median"] for o in outs]
         cpu = statistics.median(o["per_call"]["user_ms"] + o["per_call"]["sys_ms"] for o in outs)
         faults = statistics.median(o["per_call"]["page_faults"] for o in outs)
-        cap = statistics.median(0.5 * (o["machine_before"]["capacity_cores"] + o["machine_after"]["capacity_cores"])
-                                for o in outs)
+        cap = statistics.median(o["machine"]["capacity_cores"] for o in outs)
         print(f"{variant:<20} {str(VARIANTS[variant]):<22} {' '.join(f'{m:5.1f}' for m in meds):<30} "
               f"{cpu:11.1f} {faults:11.0f} {cap:9.2f}")
 
