@@ -463,7 +463,6 @@ def _perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any
     v0, v1, u0, u1 = roi4
     t = tick("setup", t)
 
-
     # the epipolar check, the untextured segments and (with a known camera height) the monocular
     # stages run on a second thread while SGBM and the sub-pixel step run here (OpenCV, numba and
     # numpy release the GIL). SGBM starts on the right image as given: if the check then finds the
@@ -488,8 +487,8 @@ def _perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any
     raw = sgbm_disparity(gray_l, side.gray_r if side is not None else gray_r, drange, sp, roi5)
     t = tick("sgbm", t)
     if side_future is not None:
-        # (not cancelled and run here when the pool has not started it yet: the monocular parts
-        # queued behind it need what it computes first)
+        # waited for in order, never run here instead: the monocular parts queued behind it read
+        # the HSV image it makes first
         first = side_task.epipolar.result()
         t = tick("wait_epipolar", t)
         if first.gray_r is not gray_r:  # the check re-aligned the right image: match it again
