@@ -8,9 +8,14 @@ physics; ``render(camera)`` draws a :class:`~envs.cameras.PinholeCamera` with Ti
 
 from __future__ import annotations
 
+import ctypes
 import math
+import os
 import shutil
+import sys
 import tempfile
+from collections.abc import Iterator
+from contextlib import contextmanager
 from importlib import resources
 from pathlib import Path
 
@@ -31,11 +36,41 @@ MARKER_QUAD_M = 0.32
 WHEEL_MAX_TORQUE_NM = 12.0
 
 
+@contextmanager
+def _c_stdout_discarded() -> Iterator[None]:
+    """Discard what C code writes to the process's stdout inside the block.
+
+    pybullet's ``connect`` prints ``argv[0]=`` with C stdio on every call -- one line per env on the
+    user's terminal or in their logs. Python's own ``sys.stdout`` is flushed first and C's buffers
+    before the descriptor is restored, so nothing else is lost or reordered. Where stdout has no
+    descriptor (some embedded or captured setups) nothing is redirected.
+    """
+    try:
+        fd = sys.__stdout__.fileno() if sys.__stdout__ is not None else -1
+    except (AttributeError, OSError, ValueError):
+        fd = -1
+    if fd < 0 or os.name != "posix":
+        yield
+        return
+    sys.stdout.flush()
+    libc = ctypes.CDLL(None)
+    saved = os.dup(fd)
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), fd)
+        yield
+    finally:
+        libc.fflush(None)
+        os.dup2(saved, fd)
+        os.close(saved)
+
+
 class Sim:
     """One physics world, one client. ``close()`` is idempotent."""
 
     def __init__(self, physics_hz: int) -> None:
-        self.client = bullet_client.BulletClient(connection_mode=pybullet.DIRECT)
+        with _c_stdout_discarded():
+            self.client = bullet_client.BulletClient(connection_mode=pybullet.DIRECT)
         self.physics_hz = physics_hz
         self._tmp = Path(tempfile.mkdtemp(prefix="stereopath_"))
         self._bodies: dict[str, int] = {}

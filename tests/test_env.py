@@ -328,3 +328,19 @@ def test_goal_circle_and_marker_sizes_at_the_default_altitude():
         uv = cam.project(corners)
         assert np.all((uv >= 0) & (uv <= np.array(cal["image_size"]) - 1))
     env.close()
+
+
+def test_creating_an_env_prints_nothing(capfd: pytest.CaptureFixture[str]) -> None:
+    """pybullet's connect prints ``argv[0]=`` from C; the sim keeps it off the user's stdout, and
+    Python output written around it still arrives, in order."""
+    capfd.readouterr()
+    print("before")
+    env = gym.make("StereoPath-v0", **SMALL)
+    print("after")
+    try:
+        env.reset(seed=0)
+    finally:
+        env.close()
+    out = capfd.readouterr().out
+    assert "argv[0]" not in out
+    assert out.index("before") < out.index("after")
