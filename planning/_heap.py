@@ -5,6 +5,8 @@ D. B. Johnson, "Priority queues with update and finding minimum spanning trees",
 1975 (d-ary heaps: children of i are d*i+1 .. d*i+d, parent of i is (i-1) // d).  Each entry is
 (key, tie, value); entries are ordered by key, then by tie (smaller first).  The arrays grow by
 doubling, so the push returns them.  Stale entries are skipped by the callers (lazy deletion).
+
+:func:`walk_parents` turns a search's parent array into the node path, for every kernel.
 """
 
 from __future__ import annotations
@@ -74,3 +76,19 @@ def heap_pop(keys, ties, vals, size):
         ties[i] = t
         vals[i] = v
     return top_v, top_k, size
+
+
+@njit(cache=True)
+def walk_parents(parent, start, goal):
+    """Node ids from ``start`` to ``goal`` along ``parent`` (``parent[v]`` = predecessor of v)."""
+    count = 1
+    v = goal
+    while v != start:
+        v = parent[v]
+        count += 1
+    path = np.empty(count, np.int64)
+    v = goal
+    for k in range(count - 1, -1, -1):
+        path[k] = v
+        v = parent[v]
+    return path

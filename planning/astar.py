@@ -21,14 +21,14 @@ the obstacles by the UGV radius (``planning.inflate``) before the search.
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
 
-from planning.grid_query import GridQuery, cells_to_waypoints, prepare_grid_query
-from planning.problem import PlanProblem, PlanResult, failure, success
+from planning._heap import walk_parents
+from planning.grid_query import GridQuery, plan_on_grid
+from planning.problem import PlanProblem, PlanResult
 
 SQRT2 = math.sqrt(2.0)
 # The 8 moves (d_row, d_col); the first four are straight.
@@ -173,17 +173,11 @@ def astar_grid_kernel(blocked, sr, sc, gr, gc, allow_corner_cutting):
                 heap[i, 2] = v
     if not found:
         return np.zeros((0, 2), np.int64), np.inf, expansions
-    count = 1
-    v = goal
-    while v != start:
-        v = parent[v]
-        count += 1
-    path = np.empty((count, 2), np.int64)
-    v = goal
-    for k in range(count - 1, -1, -1):
-        path[k, 0] = v // width - 1
-        path[k, 1] = v - (v // width) * width - 1
-        v = parent[v]
+    ids = walk_parents(parent, start, goal)
+    path = np.empty((ids.shape[0], 2), np.int64)
+    for k in range(ids.shape[0]):  # padded grid ids -> (row, col) of the map
+        path[k, 0] = ids[k] // width - 1
+        path[k, 1] = ids[k] - (ids[k] // width) * width - 1
     return path, g[goal], expansions
 
 
@@ -210,19 +204,16 @@ class AStarPlanner:
             raise ValueError(f"allow_corner_cutting must be a bool, got {self.allow_corner_cutting!r}")
 
     def plan(self, problem: PlanProblem) -> PlanResult:
-        t0 = time.perf_counter()
-        query = prepare_grid_query(problem, self.name, 0.0)
-        if isinstance(query, PlanResult):
-            return failure(self.name, query.reason, time.perf_counter() - t0)
-        path, cost_cells, expansions = self.search(query)
-        stats = {"expansions": float(expansions), "grid_cells": float(query.blocked.size)}
-        if path.shape[0] == 0:
-            return failure(self.name, "no path: goal not reachable on the inflated map", time.perf_counter() - t0,
-                           stats)
-        stats["path_cells"] = float(path.shape[0])
-        stats["grid_cost_m"] = float(cost_cells) * query.grid.cell_size_m
-        waypoints = cells_to_waypoints(query, compress_path(path), problem)
-        return success(self.name, waypoints, time.perf_counter() - t0, stats)
+        def search(query: GridQuery) -> tuple[np.ndarray, dict[str, float]]:
+            path, cost_cells, expansions = self.search(query)
+            stats = {"expansions": float(expansions), "grid_cells": float(query.blocked.size)}
+            if path.shape[0] == 0:
+                return path, stats
+            stats["path_cells"] = float(path.shape[0])
+            stats["grid_cost_m"] = float(cost_cells) * query.grid.cell_size_m
+            return compress_path(path), stats
+
+        return plan_on_grid(self.name, problem, search)
 
     def search(self, query: GridQuery) -> tuple[np.ndarray, float, int]:
         """Raw search on a prepared query: (path cells (K, 2), cost in cells, expansions)."""

@@ -13,7 +13,7 @@ import math
 import numpy as np
 from numba import njit
 
-from planning._heap import heap_new, heap_pop, heap_push
+from planning._heap import heap_new, heap_pop, heap_push, walk_parents
 
 
 @njit(cache=True)
@@ -53,17 +53,7 @@ def astar_csr(indptr, indices, weights, xy, start, goal):
                 keys, ties, vals, size = heap_push(keys, ties, vals, size, ng + h, -ng, v)
     if not found:
         return np.zeros(0, np.int64), np.inf, expansions
-    count = 1
-    v = goal
-    while v != start:
-        v = parent[v]
-        count += 1
-    path = np.empty(count, np.int64)
-    v = goal
-    for k in range(count - 1, -1, -1):
-        path[k] = v
-        v = parent[v]
-    return path, g[goal], expansions
+    return walk_parents(parent, start, goal), g[goal], expansions
 
 
 def edges_to_csr(n_nodes: int, edges: np.ndarray, weights: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

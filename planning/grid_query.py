@@ -6,12 +6,14 @@ goal cells, or into the failed ``PlanResult`` that explains why there is nothing
 
 from __future__ import annotations
 
+import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
 from planning.inflate import inflate_occupancy
-from planning.problem import GridMap, PlanProblem, PlanResult, failure
+from planning.problem import GridMap, PlanProblem, PlanResult, failure, success
 
 
 @dataclass(frozen=True)
@@ -88,3 +90,17 @@ def cells_to_waypoints(query: GridQuery, path_rc: np.ndarray, problem: PlanProbl
     keep = np.ones(wp.shape[0], dtype=bool)
     keep[1:] = np.any(wp[1:] != wp[:-1], axis=1)  # drop exact duplicates (start at a cell centre)
     return wp[keep]
+
+
+def plan_on_grid(name: str, problem: PlanProblem,
+                 search: Callable[[GridQuery], tuple[np.ndarray, dict[str, float]]]) -> PlanResult:
+    """The frame of a grid planner: prepare the query, run ``search`` (path cells (K, 2) to turn
+    into way-points, and the stats), and report "no path" when the path is empty."""
+    t0 = time.perf_counter()
+    query = prepare_grid_query(problem, name, 0.0)
+    if isinstance(query, PlanResult):
+        return failure(name, query.reason, time.perf_counter() - t0)
+    path, stats = search(query)
+    if path.shape[0] == 0:
+        return failure(name, "no path: goal not reachable on the inflated map", time.perf_counter() - t0, stats)
+    return success(name, cells_to_waypoints(query, path, problem), time.perf_counter() - t0, stats)

@@ -17,16 +17,15 @@ are usually close to the true any-angle shortest path, and every segment has lin
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
 
-from planning._heap import heap_new, heap_pop, heap_push
+from planning._heap import heap_new, heap_pop, heap_push, walk_parents
 from planning.astar import MOVES, SQRT2, diagonal_allowed
-from planning.grid_query import cells_to_waypoints, prepare_grid_query
-from planning.problem import PlanProblem, PlanResult, failure, success
+from planning.grid_query import GridQuery, plan_on_grid
+from planning.problem import PlanProblem, PlanResult
 from planning.raster import segment_free
 
 
@@ -100,17 +99,11 @@ def theta_star_kernel(blocked, sr, sc, gr, gc, allow_corner_cutting):
                 keys, ties, vals, size = heap_push(keys, ties, vals, size, best_g + h, -best_g, v)
     if not found:
         return np.zeros((0, 2), np.int64), np.inf, expansions, los_checks
-    count = 1
-    v = goal
-    while v != start:
-        v = parent[v]
-        count += 1
-    path = np.empty((count, 2), np.int64)
-    v = goal
-    for k in range(count - 1, -1, -1):
-        path[k, 0] = v // cols
-        path[k, 1] = v - (v // cols) * cols
-        v = parent[v]
+    ids = walk_parents(parent, start, goal)
+    path = np.empty((ids.shape[0], 2), np.int64)
+    for k in range(ids.shape[0]):
+        path[k, 0] = ids[k] // cols
+        path[k, 1] = ids[k] - (ids[k] // cols) * cols
     return path, g[goal], expansions, los_checks
 
 
@@ -126,17 +119,12 @@ class ThetaStarPlanner:
             raise ValueError(f"allow_corner_cutting must be a bool, got {self.allow_corner_cutting!r}")
 
     def plan(self, problem: PlanProblem) -> PlanResult:
-        t0 = time.perf_counter()
-        query = prepare_grid_query(problem, self.name, 0.0)
-        if isinstance(query, PlanResult):
-            return failure(self.name, query.reason, time.perf_counter() - t0)
-        path, _, expansions, los = theta_star_kernel(
-            query.blocked, query.start_rc[0], query.start_rc[1], query.goal_rc[0], query.goal_rc[1],
-            self.allow_corner_cutting,
-        )
-        stats = {"expansions": float(expansions), "los_checks": float(los), "grid_cells": float(query.blocked.size)}
-        if path.shape[0] == 0:
-            return failure(self.name, "no path: goal not reachable on the inflated map", time.perf_counter() - t0,
-                           stats)
-        waypoints = cells_to_waypoints(query, path, problem)
-        return success(self.name, waypoints, time.perf_counter() - t0, stats)
+        def search(query: GridQuery) -> tuple[np.ndarray, dict[str, float]]:
+            path, _, expansions, los = theta_star_kernel(
+                query.blocked, query.start_rc[0], query.start_rc[1], query.goal_rc[0], query.goal_rc[1],
+                self.allow_corner_cutting,
+            )
+            return path, {"expansions": float(expansions), "los_checks": float(los),
+                          "grid_cells": float(query.blocked.size)}
+
+        return plan_on_grid(self.name, problem, search)

@@ -17,7 +17,7 @@ import math
 import numpy as np
 from numba import njit
 
-from planning._heap import heap_new, heap_pop, heap_push
+from planning._heap import heap_new, heap_pop, heap_push, walk_parents
 from planning.raster import segment_free
 
 _PARALLEL_EPS = 1e-12
@@ -120,14 +120,4 @@ def visibility_astar(nodes, seg, clearance, blocked, use_grid, x0, y0, cell):
             keys, ties, vals, size = heap_push(keys, ties, vals, size, ng + h[v], -ng, v)
     if not found:
         return np.zeros(0, np.int64), np.inf, expansions, tested, valid
-    count = 1
-    v = 1
-    while v != 0:
-        v = parent[v]
-        count += 1
-    path = np.empty(count, np.int64)
-    v = 1
-    for k in range(count - 1, -1, -1):
-        path[k] = v
-        v = parent[v]
-    return path, g[1], expansions, tested, valid
+    return walk_parents(parent, 0, 1), g[1], expansions, tested, valid
