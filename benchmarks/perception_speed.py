@@ -29,6 +29,7 @@ import statistics
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from typing import Any
 
@@ -61,8 +62,6 @@ class MachineProbe:
         out.append(time.perf_counter() - t0)
 
     def round(self) -> None:
-        import threading
-
         before = cv2.getNumThreads()
         cv2.setNumThreads(1)
         try:

@@ -1,9 +1,7 @@
 """Marker corners by aligning the known marker image to the photograph (Lucas-Kanade alignment).
 
-Two forms of the same alignment: :func:`refine_point_sampled` (the default used by
-:mod:`perception.markers`) predicts every image pixel from the template at the pixel's own centre,
-as a renderer or a small-fill-factor sensor samples it; :func:`refine_by_alignment` compares both
-sides after a common Gaussian blur (for optics that blur more than they alias).
+:func:`refine_point_sampled` (used by :mod:`perception.markers`) predicts every image pixel from
+the template at the pixel's own centre, as a renderer or a small-fill-factor sensor samples it.
 
 At ~16 px per marker side a corner window holds a handful of pixels, and in an aliased render the
 marker's outline is a staircase: corner refinement and edge-line fits are biased by up to several
@@ -39,117 +37,16 @@ def marker_template(dictionary: cv2.aruco.Dictionary, marker_id: int, margin_cel
     return img.astype(np.float32) / 255.0, float(side)
 
 
-def refine_by_alignment(gray: np.ndarray, corners_px: np.ndarray, dictionary: cv2.aruco.Dictionary,
-                        marker_id: int, margin_ratio: float, sigma_px: float = 0.8, iterations: int = 15,
-                        samples: int = 40, similarity: bool = True) -> tuple[np.ndarray, float]:
-    """Refined (4, 2) corners and the final RMS residual (template units); input corners on failure.
-
-    ``margin_ratio`` = white margin / marker side on each side (e.g. (0.32 - 0.27) / 2 / 0.27); only
-    the template up to 80 % of that margin is used, since beyond it lies whatever the marker is on.
-    """
-    c0 = np.asarray(corners_px, dtype=np.float64).reshape(4, 2)
-    side_px = float(np.mean(np.linalg.norm(np.roll(c0, -1, axis=0) - c0, axis=1)))
-    if side_px < 6.0:
-        return c0, float("nan")
-    bits = int(dictionary.markerSize) + 2
-    tmpl, tside = marker_template(dictionary, marker_id, margin_ratio * bits)
-    # marker-plane coordinates: x right, y down, unit = marker side, origin at the centre
-    ext = 0.5 + 0.8 * margin_ratio
-    g = np.linspace(-ext, ext, samples)
-    gx, gy = np.meshgrid(g, g)
-    px = np.stack([gx.ravel(), gy.ravel()], axis=1)
-    # template values, blurred to the image's smoothing expressed in template pixels
-    scale_t = tside / side_px  # template px per image px
-    tb = cv2.GaussianBlur(tmpl, (0, 0), sigma_px * scale_t)
-    tc = (tmpl.shape[1] - 1) / 2.0
-    tu = (tc + px[:, 0] * tside).astype(np.float32)
-    tv = (tc + px[:, 1] * tside).astype(np.float32)
-    tval = cv2.remap(tb, tu.reshape(1, -1), tv.reshape(1, -1), cv2.INTER_LINEAR).ravel().astype(np.float64)
-    # initial affine from the 4 corners: image = A @ [x, y] + t
-    model = np.array([[-0.5, -0.5], [0.5, -0.5], [0.5, 0.5], [-0.5, 0.5]])
-    design = np.hstack([model, np.ones((4, 1))])
-    sol, *_ = np.linalg.lstsq(design, c0, rcond=None)
-    a = sol[:2].T.copy()
-    t = sol[2].copy()
-    if similarity:
-        # nearest similarity to the initial affine (polar decomposition)
-        u_, sv, vt = np.linalg.svd(a)
-        rot0 = u_ @ vt
-        if np.linalg.det(rot0) < 0:  # a mirrored fit: keep the affine's handedness out of it
-            return c0, float("nan")
-        a = float(sv.mean()) * rot0
-    # image window around the marker, smoothed
-    lo = np.floor(c0.min(axis=0) - side_px).astype(int)
-    hi = np.ceil(c0.max(axis=0) + side_px).astype(int)
-    h, w = gray.shape
-    lo = np.maximum(lo, 0)
-    hi = np.minimum(hi, [w - 1, h - 1])
-    if np.any(hi - lo < 8):
-        return c0, float("nan")
-    win = np.asarray(gray[lo[1]:hi[1] + 1, lo[0]:hi[0] + 1], dtype=np.float32) / 255.0
-    win = cv2.GaussianBlur(win, (0, 0), sigma_px)
-    dx = cv2.Sobel(win, cv2.CV_32F, 1, 0, ksize=3, scale=0.125)
-    dy = cv2.Sobel(win, cv2.CV_32F, 0, 1, ksize=3, scale=0.125)
-    gain, bias = 1.0, 0.0
-    rms = float("nan")
-    for _ in range(iterations):
-        uv = px @ a.T + t - lo
-        mu = uv[:, 0].astype(np.float32).reshape(1, -1)
-        mv = uv[:, 1].astype(np.float32).reshape(1, -1)
-        inside = (uv[:, 0] >= 0) & (uv[:, 0] <= win.shape[1] - 1) & (uv[:, 1] >= 0) & (uv[:, 1] <= win.shape[0] - 1)
-        if inside.mean() < 0.9:
-            return c0, float("nan")
-        iv = cv2.remap(win, mu, mv, cv2.INTER_LINEAR).ravel().astype(np.float64)
-        ix = cv2.remap(dx, mu, mv, cv2.INTER_LINEAR).ravel().astype(np.float64)
-        iy = cv2.remap(dy, mu, mv, cv2.INTER_LINEAR).ravel().astype(np.float64)
-        r = iv - (gain * tval + bias)
-        rms = float(np.sqrt(np.mean(r[inside] ** 2)))
-        if similarity:
-            # a = s R(theta): d(image)/d theta = s R' p, d/d log s = a p
-            rp = px @ a.T
-            dth = np.stack([-rp[:, 1], rp[:, 0]], axis=1)  # (d/dtheta of a p) = J a p, J = [[0,-1],[1,0]]
-            jac = np.stack([ix * dth[:, 0] + iy * dth[:, 1], ix * rp[:, 0] + iy * rp[:, 1], ix, iy, -tval,
-                            -np.ones_like(tval)], axis=1)[inside]
-        else:
-            # d r / d params: affine (a11, a12, a21, a22, t1, t2), gain, bias
-            jac = np.stack([ix * px[:, 0], ix * px[:, 1], iy * px[:, 0], iy * px[:, 1], ix, iy, -tval,
-                            -np.ones_like(tval)], axis=1)[inside]
-        # normal equations: LAPACK's least-squares driver is far slower for this size
-        jtj = jac.T @ jac
-        jtr = jac.T @ -r[inside]
-        try:
-            step = np.linalg.solve(jtj + 1e-9 * np.eye(len(jtj)), jtr)
-        except np.linalg.LinAlgError:
-            return c0, float("nan")
-        if similarity:
-            th, ls = float(step[0]), float(step[1])
-            rot = np.array([[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]])
-            a = np.exp(ls) * rot @ a
-            t += step[2:4]
-            gain += step[4]
-            bias += step[5]
-            done = np.max(np.abs(step[2:4])) < 1e-3 and abs(th) < 1e-5
-        else:
-            a += step[:4].reshape(2, 2)
-            t += step[4:6]
-            gain += step[6]
-            bias += step[7]
-            done = np.max(np.abs(step[4:6])) < 1e-3 and np.max(np.abs(step[:4])) < 1e-3 * side_px
-        if done:
-            break
-    out = model @ a.T + t
-    if not np.all(np.isfinite(out)) or np.max(np.linalg.norm(out - c0, axis=1)) > 0.25 * side_px or gain < 0.3:
-        return c0, float("nan")
-    return out, rms
-
-
 def refine_point_sampled(gray: np.ndarray, corners_px: np.ndarray, dictionary: cv2.aruco.Dictionary,
                          marker_id: int, margin_ratio: float, sigma_px: float = 0.3, iterations: int = 20
                          ) -> tuple[np.ndarray, float]:
-    """Like :func:`refine_by_alignment`, but the model is compared at the image's own pixel centres.
+    """Refined (4, 2) corners and the final RMS residual; the input corners on failure.
 
-    A renderer (or a sensor with a small fill factor) point-samples the marker: pixel x shows the
-    template at the warped-back position p = W^-1(x). Predicting every pixel of the marker window
+    ``margin_ratio`` = white margin / marker side on each side (e.g. (0.32 - 0.27) / 2 / 0.27); only
+    the template up to 80 % of that margin is used, since beyond it lies whatever the marker is on.
+    The model is compared at the image's own pixel centres: a renderer (or a sensor with a small
+    fill factor) point-samples the marker, pixel x shows the template at the warped-back position
+    p = W^-1(x). Predicting every pixel of the marker window
     that way -- the template only slightly smoothed, the image not at all -- keeps the sub-pixel
     phase of every staircase step as evidence instead of blurring it away. Warp: a similarity
     x = t + s R(theta) p; refined by Gauss-Newton with a gain and an offset.
