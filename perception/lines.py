@@ -19,24 +19,29 @@ import math
 
 import cv2
 import numpy as np
+from numba import njit
 
 
 def hough_segments(edges: np.ndarray, threshold: int, min_length_px: float, max_gap_px: float,
                    max_length_px: float, max_segments: int) -> np.ndarray:
     """(M, 2, 2) segments [[ua, va], [ub, vb]] in pixels."""
-    found = cv2.HoughLinesP(edges.astype(np.uint8) * 255, 1.0, math.pi / 180.0, int(threshold),
+    # any non-zero pixel is an edge pixel to HoughLinesP
+    img = np.ascontiguousarray(edges).view(np.uint8) if edges.dtype == np.bool_ else edges.astype(np.uint8)
+    found = cv2.HoughLinesP(img, 1.0, math.pi / 180.0, int(threshold),
                             minLineLength=float(min_length_px), maxLineGap=float(max_gap_px))
     if found is None:
         return np.zeros((0, 2, 2))
     segs = found.reshape(-1, 2, 2).astype(np.float64)
     lengths = np.linalg.norm(segs[:, 1] - segs[:, 0], axis=1)
-    segs = segs[np.argsort(-lengths)][:max_segments]
-    out = []
-    for a, b in segs:
-        n = max(1, int(math.ceil(np.linalg.norm(b - a) / max_length_px)))
-        for k in range(n):
-            out.append([a + (b - a) * (k / n), a + (b - a) * ((k + 1) / n)])
-    return np.array(out, dtype=np.float64).reshape(-1, 2, 2)
+    order = np.argsort(-lengths)[:max_segments]
+    segs, lengths = segs[order], lengths[order]
+    # a segment longer than max_length_px is split into n equal pieces
+    pieces = np.maximum(1, np.ceil(lengths / max_length_px)).astype(np.int64)
+    which = np.repeat(np.arange(len(segs)), pieces)
+    k = np.arange(len(which)) - np.repeat(np.cumsum(pieces) - pieces, pieces)
+    n = pieces[which]
+    a, ab = segs[which, 0], segs[which, 1] - segs[which, 0]
+    return np.stack([a + ab * (k / n)[:, None], a + ab * ((k + 1) / n)[:, None]], axis=1)
 
 
 def merge_endpoints(segments: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -47,23 +52,8 @@ def merge_endpoints(segments: np.ndarray, radius: float) -> tuple[np.ndarray, np
     """
     if len(segments) == 0:
         return segments.copy(), np.zeros((0, 2)), np.zeros(0, bool)
-    pts = segments.reshape(-1, 2)
-    n = len(pts)
-    parent = np.arange(n)
-
-    def find(i: int) -> int:
-        while parent[i] != i:
-            parent[i] = parent[parent[i]]
-            i = int(parent[i])
-        return i
-
-    d2 = ((pts[:, None, :] - pts[None, :, :]) ** 2).sum(-1)
-    ii, jj = np.nonzero(np.triu(d2 <= radius * radius, k=1))
-    for i, j in zip(ii.tolist(), jj.tolist(), strict=True):
-        ri, rj = find(i), find(j)
-        if ri != rj:
-            parent[max(ri, rj)] = min(ri, rj)
-    roots = np.array([find(i) for i in range(n)])
+    pts = np.ascontiguousarray(segments.reshape(-1, 2), dtype=np.float64)
+    roots = _cluster_roots(pts, float(radius) * float(radius))
     uniq, inv = np.unique(roots, return_inverse=True)
     nodes = np.zeros((len(uniq), 2))
     np.add.at(nodes, inv, pts)
@@ -71,3 +61,32 @@ def merge_endpoints(segments: np.ndarray, radius: float) -> tuple[np.ndarray, np
     merged = nodes[inv].reshape(-1, 2, 2)
     keep = np.linalg.norm(merged[:, 1] - merged[:, 0], axis=1) > 0
     return merged[keep], nodes, keep
+
+
+@njit(cache=True, nogil=True)
+def _find(parent: np.ndarray, i: int) -> int:
+    while parent[i] != i:
+        parent[i] = parent[parent[i]]  # path halving
+        i = parent[i]
+    return i
+
+
+@njit(cache=True, nogil=True)
+def _cluster_roots(pts: np.ndarray, radius2: float) -> np.ndarray:
+    """Single-linkage clusters of the points (N, 2) within sqrt(radius2): each point's cluster
+    root, the smallest index in its cluster (union-find, pairs visited in (i, j > i) order)."""
+    n = pts.shape[0]
+    parent = np.arange(n)
+    for i in range(n):
+        for j in range(i + 1, n):
+            dx = pts[i, 0] - pts[j, 0]
+            dy = pts[i, 1] - pts[j, 1]
+            if dx * dx + dy * dy <= radius2:
+                ri, rj = _find(parent, i), _find(parent, j)
+                if ri != rj:
+                    parent[max(ri, rj)] = min(ri, rj)
+    roots = np.empty(n, np.int64)
+    for i in range(n):
+        roots[i] = _find(parent, i)
+    return roots
+

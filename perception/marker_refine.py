@@ -17,8 +17,11 @@ corners are the warped corners of the template.
 
 from __future__ import annotations
 
+import math
+
 import cv2
 import numpy as np
+from numba import njit
 
 _TEMPLATE_CELL_PX = 24
 
@@ -61,6 +64,7 @@ def refine_point_sampled(gray: np.ndarray, corners_px: np.ndarray, dictionary: c
     tb = cv2.GaussianBlur(tmpl, (0, 0), max(sigma_px * scale_t, 0.5))
     tgx = cv2.Sobel(tb, cv2.CV_32F, 1, 0, ksize=3, scale=0.125) * np.float32(tside)
     tgy = cv2.Sobel(tb, cv2.CV_32F, 0, 1, ksize=3, scale=0.125) * np.float32(tside)
+    tmpl3 = np.ascontiguousarray(np.dstack([tb, tgx, tgy]), dtype=np.float32)
     tc = (tmpl.shape[1] - 1) / 2.0
     ext = 0.5 + 0.8 * margin_ratio
     model = np.array([[-0.5, -0.5], [0.5, -0.5], [0.5, 0.5], [-0.5, 0.5]])
@@ -79,34 +83,18 @@ def refine_point_sampled(gray: np.ndarray, corners_px: np.ndarray, dictionary: c
     if np.any(hi - lo < 8):
         return c0, float("nan")
     win = np.asarray(gray[lo[1]:hi[1] + 1, lo[0]:hi[0] + 1], dtype=np.float64) / 255.0
-    yy, xx = np.mgrid[lo[1]:hi[1] + 1, lo[0]:hi[0] + 1]
-    pix = np.stack([xx.ravel(), yy.ravel()], axis=1).astype(np.float64)
-    ival = win.ravel()
     gain, bias = 1.0, 0.0
     rms = float("nan")
+    jtj = np.empty((6, 6))
+    jtr = np.empty(6)
     for _ in range(iterations):
-        ct, st = np.cos(theta), np.sin(theta)
-        q = (pix - t) / scale
-        p = np.stack([ct * q[:, 0] + st * q[:, 1], -st * q[:, 0] + ct * q[:, 1]], axis=1)  # R^T q
-        use = (np.abs(p[:, 0]) <= ext) & (np.abs(p[:, 1]) <= ext)
-        if use.sum() < 0.5 * (side_px ** 2):
+        n_use, sum_r2 = _gauss_newton_terms(win, float(lo[0]), float(lo[1]), float(t[0]), float(t[1]), scale, theta,
+                                            ext, tc, tside, tmpl3, gain, bias, jtj, jtr)
+        if n_use < 0.5 * (side_px ** 2):
             return c0, float("nan")
-        pu = p[use]
-        mu = (tc + pu[:, 0] * tside).astype(np.float32).reshape(1, -1)
-        mv = (tc + pu[:, 1] * tside).astype(np.float32).reshape(1, -1)
-        tv = cv2.remap(tb, mu, mv, cv2.INTER_LINEAR).ravel().astype(np.float64)
-        gx = cv2.remap(tgx, mu, mv, cv2.INTER_LINEAR).ravel().astype(np.float64)
-        gy = cv2.remap(tgy, mu, mv, cv2.INTER_LINEAR).ravel().astype(np.float64)
-        r = ival[use] - (gain * tv + bias)
-        rms = float(np.sqrt(np.mean(r * r)))
-        # dp/dtheta = (p_y, -p_x); dp/dlog s = -p; dp/dt = -R^T / s
-        d_th = gx * pu[:, 1] - gy * pu[:, 0]
-        d_ls = -(gx * pu[:, 0] + gy * pu[:, 1])
-        d_tx = -(gx * ct - gy * st) / scale
-        d_ty = -(gx * st + gy * ct) / scale
-        jac = np.stack([-gain * d_th, -gain * d_ls, -gain * d_tx, -gain * d_ty, -tv, -np.ones_like(tv)], axis=1)
+        rms = math.sqrt(sum_r2 / n_use)
         try:
-            step = np.linalg.solve(jac.T @ jac + 1e-9 * np.eye(6), jac.T @ -r)
+            step = np.linalg.solve(jtj + 1e-9 * np.eye(6), jtr)
         except np.linalg.LinAlgError:
             return c0, float("nan")
         theta += float(step[0])
@@ -121,3 +109,77 @@ def refine_point_sampled(gray: np.ndarray, corners_px: np.ndarray, dictionary: c
     if not np.all(np.isfinite(out)) or np.max(np.linalg.norm(out - c0, axis=1)) > 0.25 * side_px or gain < 0.3:
         return c0, float("nan")
     return out, rms
+
+
+@njit(cache=True, nogil=True)
+def _bilinear_32(img: np.ndarray, x: float, y: float) -> tuple[float, float, float]:
+    """``img`` (rows, cols, 3) at (x, y) as cv2.remap's INTER_LINEAR samples it: the position
+    rounded to 1/32 px, float32 weights, zero outside the image."""
+    qx = int(np.rint(np.float32(x) * np.float32(32.0)))
+    qy = int(np.rint(np.float32(y) * np.float32(32.0)))
+    ix, iy = qx >> 5, qy >> 5
+    fx = np.float32(qx & 31) * np.float32(1.0 / 32.0)
+    fy = np.float32(qy & 31) * np.float32(1.0 / 32.0)
+    wx = (np.float32(1.0) - fx, fx)
+    wy = (np.float32(1.0) - fy, fy)
+    rows, cols = img.shape[0], img.shape[1]
+    out0 = np.float32(0.0)
+    out1 = np.float32(0.0)
+    out2 = np.float32(0.0)
+    for j in range(2):
+        r = iy + j
+        if r < 0 or r >= rows:
+            continue
+        for i in range(2):
+            c = ix + i
+            if c < 0 or c >= cols:
+                continue
+            w = wy[j] * wx[i]
+            out0 += img[r, c, 0] * w
+            out1 += img[r, c, 1] * w
+            out2 += img[r, c, 2] * w
+    return float(out0), float(out1), float(out2)
+
+
+@njit(cache=True, nogil=True)
+def _gauss_newton_terms(win: np.ndarray, x0: float, y0: float, tx: float, ty: float, scale: float, theta: float,
+                        ext: float, tc: float, tside: float, tmpl3: np.ndarray, gain: float, bias: float,
+                        jtj: np.ndarray, jtr: np.ndarray) -> tuple[int, float]:
+    """One Gauss-Newton step's normal equations (``jtj``, ``jtr`` = J^T J, -J^T r) over the window's
+    pixels whose warped-back position p lies within ``ext`` of the marker's centre; returns their
+    number and the sum of squared residuals. ``tmpl3`` holds the smoothed template and its x and y
+    gradients as three channels."""
+    ct, st = math.cos(theta), math.sin(theta)
+    jtj[:, :] = 0.0
+    jtr[:] = 0.0
+    jac = np.empty(6)
+    n = 0
+    sum_r2 = 0.0
+    rows, cols = win.shape
+    for r in range(rows):
+        for c in range(cols):
+            qx = (x0 + c - tx) / scale
+            qy = (y0 + r - ty) / scale
+            px = ct * qx + st * qy
+            py = -st * qx + ct * qy
+            if abs(px) > ext or abs(py) > ext:
+                continue
+            tv, gx, gy = _bilinear_32(tmpl3, tc + px * tside, tc + py * tside)
+            res = win[r, c] - (gain * tv + bias)
+            sum_r2 += res * res
+            n += 1
+            # dp/dtheta = (p_y, -p_x); dp/dlog s = -p; dp/dt = -R^T / s
+            jac[0] = -gain * (gx * py - gy * px)
+            jac[1] = gain * (gx * px + gy * py)
+            jac[2] = gain * (gx * ct - gy * st) / scale
+            jac[3] = gain * (gx * st + gy * ct) / scale
+            jac[4] = -tv
+            jac[5] = -1.0
+            for i in range(6):
+                jtr[i] -= jac[i] * res
+                for k in range(i, 6):
+                    jtj[i, k] += jac[i] * jac[k]
+    for i in range(6):
+        for k in range(i):
+            jtj[i, k] = jtj[k, i]
+    return n, sum_r2

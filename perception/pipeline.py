@@ -288,7 +288,10 @@ class _SideTask:
             t0 = time.perf_counter()
             v0, v1, u0, u1 = roi4
             sigma_n = noise_sigma(gray_l[v0:v1, u0:u1])
-            self.hsv = cv2.cvtColor(left, cv2.COLOR_RGB2HSV_FULL)
+            # HSV only where the monocular stages look (their window); zero elsewhere
+            hsv = np.zeros(left.shape, np.uint8)
+            hsv[v0:v1, u0:u1] = cv2.cvtColor(np.ascontiguousarray(left[v0:v1, u0:u1]), cv2.COLOR_RGB2HSV_FULL)
+            self.hsv = hsv
             t_prep = time.perf_counter() - t0
             first = replace(_epipolar_only(left, right, gray_l, gray_r, drange, sp, roi4, max_error_px),
                             sigma_n=sigma_n, t_prep=t_prep)
@@ -542,6 +545,20 @@ def _perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any
         n_valid = int(np.count_nonzero(np.isfinite(combined[win]) & arena_px[win]))
     valid_fraction = float(n_valid) / n_arena
 
+    # the disparity image I(p), its FAST corners and Canny edges need only the final disparity: the
+    # second thread computes them while this one builds the height map (and again, should the
+    # height map re-level the disparities)
+    f = cfg.features
+    span = sp.display_span_px if sp.display_span_px is not None else float(drange.num_disparities)
+    d_lo = float(drange.min_disparity)
+    margin = 2 * max(sp.subpixel_window_px)
+    # features inside the arena only, away from its outline (the edge of the survey, not an obstacle)
+    interior = cv2.erode(arena_px.astype(np.uint8), np.ones((2 * margin + 1, 2 * margin + 1), np.uint8)) > 0
+    focal_baseline = transform.fx * transform.baseline_m
+    dfeat_future = pool.submit(_disparity_features, combined, roi4, d_lo, span, interior, f, focal_baseline) \
+        if pool is not None else None
+    t = tick("features_corners", t)
+
     # height map, ground plane, traversability ---------------------------------------------------------
     # only pixels that show the arena count (off it, e.g. a uniform background, matches are noise)
     outside = ~arena_px if band is None else (band | ~arena_px)
@@ -572,41 +589,18 @@ def _perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any
         plane = fit_ground_plane(xs[hm.measured], ys[hm.measured], hm.height_m[hm.measured]) \
             if hm.measured.sum() >= 10 else None
         relevelled = before
+        if dfeat_future is not None:  # computed on the disparities before re-levelling: again
+            dfeat_future.result()
+            dfeat_future = pool.submit(_disparity_features, combined, roi4, d_lo, span, interior, f, focal_baseline)
+    dfeat_args = (combined, roi4, d_lo, span, interior, f, focal_baseline)
     t = tick("heightmap", t)
-    # the disparity image I(p), its FAST corners and Canny edges need only the final disparity:
-    # the second thread computes them while this one runs the traversability filters
-    f = cfg.features
-    span = sp.display_span_px if sp.display_span_px is not None else float(drange.num_disparities)
-    d_lo = float(drange.min_disparity)
-    margin = 2 * max(sp.subpixel_window_px)
-    # features inside the arena only, away from its outline (the edge of the survey, not an obstacle)
-    interior = cv2.erode(arena_px.astype(np.uint8), np.ones((2 * margin + 1, 2 * margin + 1), np.uint8)) > 0
-    dfeat_args = (combined, roi4, d_lo, span, interior, f, transform.fx * transform.baseline_m)
-    dfeat_future = pool.submit(_disparity_features, *dfeat_args) if pool is not None else None
-    t = tick("features_corners", t)
     stereo_ok = valid_fraction >= cfg.min_valid_fraction and plane is not None
     status["stereo"] = "ok" if stereo_ok else (
         f"insufficient_disparity: {valid_fraction:.0%} of the arena's pixels have a valid disparity "
         f"(need {cfg.min_valid_fraction:.0%})")
     plane_coef = plane.coefficients if plane is not None else (0.0, 0.0, 0.0)
-    tmap: TraversabilityMap | None = None
     ground_px_m = transform.ground_scale_m_per_px(plane_coef[0])
     rim_reach = cfg.maps.rim_reach_windows * sp.subpixel_window_px[0] * ground_px_m
-    if plane is not None:
-        rel = hm.height_m - plane.height_at(xs, ys).astype(np.float32)
-        inliers = hm.measured & (np.abs(rel) < 4.685 * max(plane.sigma_m, 1e-4))
-        u = cfg.ugv
-        min_area = cfg.maps.min_obstacle_area_m2
-        if min_area is None:
-            win_m = sp.subpixel_window_px[0] * ground_px_m
-            min_area = win_m * win_m
-        tmap = traversability(rel, hm.known, inliers, hm.measured, grid.cell_size_m, u.climbable_slope_deg,
-                              u.climbable_step_m, cfg.maps.noise_k, cfg.maps.roughness_window_m,
-                              min_area, cfg.maps.unknown_is_obstacle, rim_reach, cfg.maps.elevation_filter)
-        obstacles = tmap.obstacle.copy()
-    else:
-        obstacles = np.ones(grid.shape, bool)  # nothing known: nothing is safe
-    t = tick("traversability", t)
 
     # the monocular half -----------------------------------------------------------------------------
     if mono_futures is not None:
@@ -640,16 +634,8 @@ def _perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any
         goal = goal_in_world(goal, transform, plane_coef, cfg.goal.height_m)
     status["goal"] = "ok" if goal is not None else f"not_found: {goal_error}"
 
-    # clear the UGV's body and the goal disc: they are not obstacles
-    clear_r = u.footprint_radius_m + rim_reach
-    if start is not None:
-        obstacles &= ~grid.disc_mask((start.x_m, start.y_m), clear_r)
-    if goal is not None:
-        obstacles &= ~grid.disc_mask((goal.x_m, goal.y_m), goal.radius_m + rim_reach)
-    t = tick("pose", t)
-
     # the single-image map (saturated pixels minus the goal and the UGV, depth-blind onto Z = 0) and
-    # the Hough segments of the image's edges: on the second thread, beside the disparity's features
+    # the Hough segments of the image's edges: on the second thread, beside the traversability filters
     goal_px = _goal_disc_px(goal, shape, 1.2)
     ugv_px = _ugv_disc_px(start, transform, u.footprint_radius_m, shape)
     not_here = goal_px | ugv_px | ~interior
@@ -658,6 +644,30 @@ def _perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any
     hough = (f.hough_threshold, width_px, width_px, f.max_segment_length_factor * length_px, f.max_segments)
     img_args = (mono["saturated"], mono["edges"], goal_px, ugv_px, not_here, roi4, hough, transform, grid)
     img_future = pool.submit(_image_side, *img_args) if pool is not None else None
+    t = tick("pose", t)
+
+    tmap: TraversabilityMap | None = None
+    if plane is not None:
+        rel = hm.height_m - plane.height_at(xs, ys).astype(np.float32)
+        inliers = hm.measured & (np.abs(rel) < 4.685 * max(plane.sigma_m, 1e-4))
+        min_area = cfg.maps.min_obstacle_area_m2
+        if min_area is None:
+            win_m = sp.subpixel_window_px[0] * ground_px_m
+            min_area = win_m * win_m
+        tmap = traversability(rel, hm.known, inliers, hm.measured, grid.cell_size_m, u.climbable_slope_deg,
+                              u.climbable_step_m, cfg.maps.noise_k, cfg.maps.roughness_window_m,
+                              min_area, cfg.maps.unknown_is_obstacle, rim_reach, cfg.maps.elevation_filter)
+        obstacles = tmap.obstacle.copy()
+    else:
+        obstacles = np.ones(grid.shape, bool)  # nothing known: nothing is safe
+    t = tick("traversability", t)
+
+    # clear the UGV's body and the goal disc: they are not obstacles
+    clear_r = u.footprint_radius_m + rim_reach
+    if start is not None:
+        obstacles &= ~grid.disc_mask((start.x_m, start.y_m), clear_r)
+    if goal is not None:
+        obstacles &= ~grid.disc_mask((goal.x_m, goal.y_m), goal.radius_m + rim_reach)
     t = tick("pose", t)
 
     # features ------------------------------------------------------------------------------------------

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+from numba import njit
 
 from perception.kernels import label_lookup
 
@@ -164,16 +165,37 @@ def segment_disparity(left_rgb: np.ndarray, right_rgb: np.ndarray, d_min: float,
 
 
 def _smooth_rows(values: np.ndarray) -> np.ndarray:
-    """Rolling median (5) then rolling mean (5) along the scanlines: the outline of an aliased
-    render is quantised to whole pixels, its mean over a few rows is not."""
-    n = len(values)
-    if n < 3:
+    """Rolling median (5) then rolling mean (5) along the scanlines, the ends padded with their
+    edge values: the outline of an aliased render is quantised to whole pixels, its mean over a
+    few rows is not."""
+    if len(values) < 3:
         return values.astype(np.float32)
-    pad = np.pad(values.astype(np.float32), 2, mode="edge")
-    win = np.lib.stride_tricks.sliding_window_view(pad, 5)
-    med = np.sort(win, axis=1)[:, 2]  # the median of 5 (np.median's overhead dominates here)
-    pad2 = np.pad(med, 2, mode="edge")
-    return np.lib.stride_tricks.sliding_window_view(pad2, 5).mean(axis=1).astype(np.float32)
+    return _median5_mean5(np.ascontiguousarray(values, dtype=np.float32))
+
+
+@njit(cache=True, nogil=True)
+def _median5_mean5(v: np.ndarray) -> np.ndarray:
+    n = v.shape[0]
+    med = np.empty(n, np.float32)
+    w = np.empty(5, np.float32)
+    for i in range(n):
+        for k in range(5):
+            w[k] = v[min(max(i + k - 2, 0), n - 1)]
+        for k in range(1, 5):  # insertion sort of the 5 values
+            x = w[k]
+            j = k - 1
+            while j >= 0 and w[j] > x:
+                w[j + 1] = w[j]
+                j -= 1
+            w[j + 1] = x
+        med[i] = w[2]
+    out = np.empty(n, np.float32)
+    for i in range(n):
+        acc = np.float32(0.0)
+        for k in range(5):
+            acc += med[min(max(i + k - 2, 0), n - 1)]
+        out[i] = acc / np.float32(5.0)
+    return out
 
 
 def untrusted_band(seg: SegmentDisparity, ground_disparity_px: float, half_window_px: int) -> np.ndarray:

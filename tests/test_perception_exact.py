@@ -2,7 +2,9 @@
 and the process-level speed settings (perception/runtime.py) all give bit-identical scene models.
 
 Runs on rendered StereoPath-v0 pairs: one plain, one whose right image drifts off the rows (the
-epipolar correction path, where the parallel order matches speculatively and must match again).
+epipolar correction path, where the parallel order matches speculatively and must match again),
+and one whose calibration overstates the baseline (the re-levelling path, where the disparity
+image's features, computed beside the height map, must be computed again).
 """
 
 from __future__ import annotations
@@ -60,17 +62,20 @@ def pairs() -> dict:
     drift = np.float32([[1.0, 0.0, 0.0], [0.002, 1.0, 1.5]])
     drifted = cv2.warpAffine(right, drift, (right.shape[1], right.shape[0]), borderMode=cv2.BORDER_REPLICATE)
     cfg = PerceptionConfig.from_ugv_info(info["ugv"])
+    wrong_baseline = dict(info["calibration"], baseline_m=info["calibration"]["baseline_m"] * 1.08)
     return {"plain": (obs["left"], right, info["calibration"], cfg),
-            "drifted": (obs["left"], drifted, info["calibration"], cfg)}
+            "drifted": (obs["left"], drifted, info["calibration"], cfg),
+            "wrong_baseline": (obs["left"], right, wrong_baseline, cfg)}
 
 
-@pytest.mark.parametrize("name", ["plain", "drifted"])
+@pytest.mark.parametrize("name", ["plain", "drifted", "wrong_baseline"])
 def test_parallel_sequential_and_repeated_calls_are_bit_identical(pairs: dict, name: str) -> None:
     left, right, cal, cfg = pairs[name]
     ref = perceive(left, right, cal, cfg)
     assert ref.start is not None and ref.goal is not None and ref.stereo_ok
     corrected = ref.reliability.epipolar is not None and ref.reliability.epipolar.corrected
     assert corrected == (name == "drifted")
+    assert ("ground_plane_offset_corrected" in ref.reliability.flags) == (name == "wrong_baseline")
     variants = {
         "again": cfg,
         "sequential": dataclasses.replace(cfg, parallel=False),
