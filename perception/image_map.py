@@ -37,9 +37,13 @@ def saturated_mask(hsv_full: np.ndarray, min_saturation: int, min_value: int, mi
     return mask
 
 
-def occupancy_grid(mask_px: np.ndarray, transform: PixelWorldTransform, grid: GridSpec, ground_z_m: float = 0.0
-                   ) -> np.ndarray:
-    """Cells whose centre, projected at Z = ``ground_z_m``, falls on (within half a cell of) a masked pixel."""
+def occupancy_grid(mask_px: np.ndarray, transform: PixelWorldTransform, grid: GridSpec, ground_z_m: float = 0.0,
+                   origin_px: tuple[int, int] = (0, 0)) -> np.ndarray:
+    """Cells whose centre, projected at Z = ``ground_z_m``, falls on (within half a cell of) a masked pixel.
+
+    ``mask_px`` may be a window of the image whose top-left pixel is ``origin_px`` = (u0, v0);
+    cells that project outside the window are free.
+    """
     xs, ys = grid.centres_m()
     pts = np.stack([xs.ravel(), ys.ravel(), np.full(xs.size, ground_z_m)], axis=1)
     uv = transform.world_to_pixel(pts)
@@ -49,8 +53,8 @@ def occupancy_grid(mask_px: np.ndarray, transform: PixelWorldTransform, grid: Gr
     if r > 0:
         m = cv2.dilate(m, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1)))
     h, w = m.shape
-    u = np.rint(uv[:, 0])
-    v = np.rint(uv[:, 1])
+    u = np.rint(uv[:, 0]) - origin_px[0]
+    v = np.rint(uv[:, 1]) - origin_px[1]
     inside = np.isfinite(u) & np.isfinite(v) & (u >= 0) & (u < w) & (v >= 0) & (v < h)
     occ = np.zeros(xs.size, bool)
     occ[inside] = m[v[inside].astype(int), u[inside].astype(int)] > 0

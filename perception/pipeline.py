@@ -200,8 +200,8 @@ def _mono_image_map(left: np.ndarray, gray: np.ndarray, hsv: np.ndarray, transfo
     t0 = time.perf_counter()
     im = config.image_map
     v0, v1, u0, u1 = roi4
-    sat = np.zeros(gray.shape, bool)
-    sat[v0:v1, u0:u1] = saturated_mask(hsv[v0:v1, u0:u1], im.min_saturation, im.min_value, im.min_blob_area_px)
+    # the window roi4 only (nothing outside it is coloured: the HSV image is zero there)
+    sat = saturated_mask(hsv[v0:v1, u0:u1], im.min_saturation, im.min_value, im.min_blob_area_px)
     return {"saturated": sat, "t_image_map": time.perf_counter() - t0}
 
 
@@ -216,15 +216,18 @@ def _monocular(left: np.ndarray, gray: np.ndarray, hsv: np.ndarray, transform: P
     return out
 
 
-def _seg_band(seg: Any, sp: Any, d_ground: float) -> np.ndarray:
-    """Pixels not trusted for area matching: the band around matched segments, every pixel of a
-    large flat region (its disparity is its neighbours', e.g. a uniform background around the
-    arena), and a rim of flat_band_px around such a region, where the region's pixel-quantised
-    outline dominates the matching windows."""
+def _seg_band(seg: Any, sp: Any, d_ground: float, roi4: tuple[int, int, int, int]) -> np.ndarray:
+    """Pixels of the window ``roi4`` not trusted for area matching: the band around matched
+    segments, every pixel of a large flat region (its disparity is its neighbours', e.g. a uniform
+    background around the arena), and a rim of flat_band_px around such a region, where the
+    region's pixel-quantised outline dominates the matching windows. (Segments lie inside the
+    window, so the window is all there is to dilate.)"""
+    v0, v1, u0, u1 = roi4
+    win = (slice(v0, v1), slice(u0, u1))
     hw = max(sp.subpixel_window_px) // 2
-    flat_band = cv2.dilate((seg.flat & ~np.isfinite(seg.disparity_px)).astype(np.uint8),
+    flat_band = cv2.dilate((seg.flat[win] & ~np.isfinite(seg.disparity_px[win])).astype(np.uint8),
                            np.ones((2 * sp.flat_band_px + 1, 2 * sp.flat_band_px + 1), np.uint8)) > 0
-    return untrusted_band(seg, d_ground, hw) | flat_band
+    return untrusted_band(replace(seg, labels=seg.labels[win]), d_ground, hw) | flat_band
 
 
 def _segments(left: np.ndarray, right: np.ndarray, drange: DisparityRange, sp: Any, roi4: tuple[int, int, int, int],
@@ -236,7 +239,7 @@ def _segments(left: np.ndarray, right: np.ndarray, drange: DisparityRange, sp: A
     tol = max(2.0, 1.5 * sigma_n) if sigma_n > 1.5 else 2.0
     seg = segment_disparity(left, right, float(drange.min_disparity), float(drange.max_disparity), tol,
                             sp.min_segment_area_px, roi4, sigma_n)
-    band = _seg_band(seg, sp, d_ground) if d_ground is not None else None
+    band = _seg_band(seg, sp, d_ground, roi4) if d_ground is not None else None
     return seg, time.perf_counter() - t0, band
 
 
@@ -250,7 +253,7 @@ class _SideResult:
     gray_r: np.ndarray
     t_epipolar: float
     seg: Any = None
-    band: np.ndarray | None = None
+    band: np.ndarray | None = None  # the untrusted pixels of the window roi4
     t_segments: float = 0.0
     sigma_n: float = 0.0  # image noise of the left image's window [grey levels]
     t_prep: float = 0.0  # noise estimate and HSV conversion
@@ -315,38 +318,42 @@ def _disparity_features(combined: np.ndarray, roi4: tuple[int, int, int, int], d
                         interior: np.ndarray, f: Any, focal_baseline: float
                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
     """From the final disparity: I(p) (5x5 median), its validity (5x5 median), FAST corners on it
-    inside the arena's interior, its Canny edges there, the depth [m] (float32, NaN outside the
-    matched window and where invalid); and the time taken."""
+    inside the arena's interior, its Canny edges there (in the window ``roi4`` only), the depth [m]
+    (float32, NaN outside the matched window and where invalid); and the time taken. Corners and
+    edges lie in the interior, well inside the window, so the window is all that is searched."""
     t0 = time.perf_counter()
     v0, v1, u0, u1 = roi4
     shape = combined.shape
     win = (slice(v0, v1), slice(u0, u1))
     dvalid = np.isfinite(combined[win])
+    dsmooth_w = cv2.medianBlur(corners_mod.disparity_image(combined[win], d_lo, span), 5)
     dsmooth = np.zeros(shape, np.uint8)
-    dsmooth[win] = cv2.medianBlur(corners_mod.disparity_image(combined[win], d_lo, span), 5)
-    mask = np.zeros(shape, bool)
-    mask[win] = interior[win] & dvalid
-    disp_corners = corners_mod.fast_corners(dsmooth, f.fast_threshold_disparity, f.max_corners, mask)
+    dsmooth[win] = dsmooth_w
+    inside = interior[win]
+    disp_corners = corners_mod.fast_corners(dsmooth_w, f.fast_threshold_disparity, f.max_corners, inside & dvalid)
+    if len(disp_corners):
+        disp_corners = disp_corners + np.array([u0, v0], dtype=np.float64)
     dvalid_s = np.zeros(shape, bool)
     dvalid_s[win] = cv2.medianBlur(dvalid.astype(np.uint8) * 255, 5) > 0
-    disp_edges = np.zeros(shape, bool)
-    disp_edges[win] = canny_edges(dsmooth[win], None, 0.0, f.canny_low, f.canny_high) & interior[win]
+    disp_edges_w = canny_edges(dsmooth_w, None, 0.0, f.canny_low, f.canny_high) & inside
     depth = np.full(shape, np.nan, np.float32)
     with np.errstate(divide="ignore", invalid="ignore"):
         depth[win] = np.float32(focal_baseline) / combined[win]
-    return dsmooth, dvalid_s, disp_corners, disp_edges, depth, time.perf_counter() - t0
+    return dsmooth, dvalid_s, disp_corners, disp_edges_w, depth, time.perf_counter() - t0
 
 
 def _image_side(saturated: np.ndarray, edges: np.ndarray, goal_px: np.ndarray, ugv_px: np.ndarray,
                 not_here: np.ndarray, roi4: tuple[int, int, int, int], hough: tuple[Any, ...],
                 transform: PixelWorldTransform, grid: GridSpec) -> tuple[np.ndarray, np.ndarray, float, float]:
-    """The Hough segments of the image's edges and the single-image occupancy grid (and their times)."""
+    """The Hough segments of the image's edges and the single-image occupancy grid (and their times);
+    ``saturated`` is the window ``roi4`` of the saturated-pixel mask."""
     t0 = time.perf_counter()
     v0, v1, u0, u1 = roi4
     allowed = ~not_here[v0:v1, u0:u1]
     seg_img = lines.hough_segments(edges[v0:v1, u0:u1] & allowed, *hough) + np.array([u0, v0], dtype=np.float64)
     t1 = time.perf_counter()
-    image_occ = occupancy_grid(saturated & ~goal_px & ~ugv_px, transform, grid, 0.0)
+    image_occ = occupancy_grid(saturated & ~goal_px[v0:v1, u0:u1] & ~ugv_px[v0:v1, u0:u1], transform, grid, 0.0,
+                               (u0, v0))
     return seg_img, image_occ, t1 - t0, time.perf_counter() - t1
 
 
@@ -533,13 +540,13 @@ def _perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any
     band = None
     if seg is not None:
         band = band_seg if band_seg is not None else \
-            _seg_band(seg, sp, transform.fx * transform.baseline_m / max(cam_h, 1e-6))
+            _seg_band(seg, sp, transform.fx * transform.baseline_m / max(cam_h, 1e-6), roi4)
     # the final disparity: the segments' silhouettes, else SGBM + sub-pixel outside the untrusted
     # band; NaN outside the matched window (the arena's pixels lie inside it)
     win = (slice(v0, v1), slice(u0, u1))
     combined = np.full(shape, np.nan, np.float32)
     if seg is not None and band is not None:
-        n_valid = combine_disparity(seg.disparity_px[win], band[win], disp[win], arena_px[win], combined[win])
+        n_valid = combine_disparity(seg.disparity_px[win], band, disp[win], arena_px[win], combined[win])
     else:
         combined[win] = disp[win]
         n_valid = int(np.count_nonzero(np.isfinite(combined[win]) & arena_px[win]))
@@ -561,7 +568,9 @@ def _perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any
 
     # height map, ground plane, traversability ---------------------------------------------------------
     # only pixels that show the arena count (off it, e.g. a uniform background, matches are noise)
-    outside = ~arena_px if band is None else (band | ~arena_px)
+    outside = ~arena_px
+    if band is not None:
+        outside[win] |= band
     seg_disp = None if seg is None else seg.disparity_px
     seg_top = None if seg is None else seg.top_disparity_px
     hm = build_height_map(grid, transform, disp, seg_disp, seg_top, roi4, cfg.maps.max_fill_radius_m, outside,
@@ -672,9 +681,9 @@ def _perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any
 
     # features ------------------------------------------------------------------------------------------
     if dfeat_future is not None:
-        dsmooth, dvalid_s, disp_corners, disp_edges, depth, t_dfeat = dfeat_future.result()
+        dsmooth, dvalid_s, disp_corners, disp_edges_w, depth, t_dfeat = dfeat_future.result()
     else:
-        dsmooth, dvalid_s, disp_corners, disp_edges, depth, t_dfeat = _disparity_features(*dfeat_args)
+        dsmooth, dvalid_s, disp_corners, disp_edges_w, depth, t_dfeat = _disparity_features(*dfeat_args)
     timings["features_corners"] = timings.get("features_corners", 0.0) + t_dfeat
     t = tick("wait_features", t)
     img_corners = mono["image_corners"]
@@ -712,7 +721,7 @@ def _perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any
 
     origin = np.array([u0, v0], dtype=np.float64)
     allowed = ~not_here[v0:v1, u0:u1]
-    seg_dsp = lines.hough_segments(disp_edges[v0:v1, u0:u1] & allowed, *hough) + origin
+    seg_dsp = lines.hough_segments(disp_edges_w & allowed, *hough) + origin
     t = tick("features_lines", t)
     if img_future is not None:
         seg_img, image_occ, t_lines, t_map = img_future.result()
