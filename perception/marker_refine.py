@@ -112,14 +112,13 @@ def refine_point_sampled(gray: np.ndarray, corners_px: np.ndarray, dictionary: c
 
 
 @njit(cache=True, nogil=True)
-def _bilinear_32(img: np.ndarray, x: float, y: float) -> tuple[float, float, float]:
-    """``img`` (rows, cols, 3) at (x, y) as cv2.remap's INTER_LINEAR samples it: the position
-    rounded to 1/32 px, float32 weights, zero outside the image."""
-    qx = int(np.rint(np.float32(x) * np.float32(32.0)))
-    qy = int(np.rint(np.float32(y) * np.float32(32.0)))
-    ix, iy = qx >> 5, qy >> 5
-    fx = np.float32(qx & 31) * np.float32(1.0 / 32.0)
-    fy = np.float32(qy & 31) * np.float32(1.0 / 32.0)
+def _bilinear(img: np.ndarray, x: float, y: float) -> tuple[float, float, float]:
+    """``img`` (rows, cols, 3) at (x, y), bilinear in float32 (as cv2.remap's INTER_LINEAR samples a
+    float32 image at float32 positions), zero outside the image."""
+    x32, y32 = np.float32(x), np.float32(y)
+    fx0, fy0 = np.floor(x32), np.floor(y32)
+    ix, iy = int(fx0), int(fy0)
+    fx, fy = x32 - fx0, y32 - fy0
     wx = (np.float32(1.0) - fx, fx)
     wy = (np.float32(1.0) - fy, fy)
     rows, cols = img.shape[0], img.shape[1]
@@ -164,7 +163,7 @@ def _gauss_newton_terms(win: np.ndarray, x0: float, y0: float, tx: float, ty: fl
             py = -st * qx + ct * qy
             if abs(px) > ext or abs(py) > ext:
                 continue
-            tv, gx, gy = _bilinear_32(tmpl3, tc + px * tside, tc + py * tside)
+            tv, gx, gy = _bilinear(tmpl3, tc + px * tside, tc + py * tside)
             res = win[r, c] - (gain * tv + bias)
             sum_r2 += res * res
             n += 1

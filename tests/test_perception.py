@@ -24,10 +24,13 @@ from perception.calibration import PixelWorldTransform, StereoCalibration
 from perception.corners import eliminate
 from perception.grid import GridSpec
 from perception.groundplane import fit_ground_plane
-from perception.lines import merge_endpoints
+from perception.image_map import occupancy_grid
+from perception.lines import hough_segments, merge_endpoints
+from perception.marker_refine import _bilinear
 from perception.markers import detect_markers, make_detector, start_pose
 from perception.noise import noise_sigma
 from perception.subpixel import refine_disparity
+from perception.textureless import _smooth_rows
 from perception.traversability import traversability
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -205,6 +208,61 @@ def test_endpoint_merging_and_elimination() -> None:
     assert np.allclose(merged[0, 1], merged[1, 0])
     kept = eliminate(np.array([100.0, 130.0, np.nan, 104.0]), [101.0, 160.0], 4.0)
     assert kept.tolist() == [True, False, False, True]
+
+
+def test_endpoint_clusters_are_single_linkage_chains() -> None:
+    # 0-1 and 1-2 are within the radius, 0-2 is not: one chain, one node at the three ends' centroid
+    segs = np.array([[[0.0, 0.0], [50.0, 50.0]], [[0.9, 0.0], [80.0, 0.0]], [[1.8, 0.0], [0.0, 90.0]]])
+    merged, nodes, keep = merge_endpoints(segs, 1.0)
+    assert len(nodes) == 4 and keep.all()
+    assert np.allclose(merged[:, 0], [0.9, 0.0])
+    # a segment whose two ends fall into one node is dropped
+    merged, nodes, keep = merge_endpoints(np.array([[[5.0, 5.0], [5.5, 5.0]], [[20.0, 0.0], [30.0, 0.0]]]), 1.0)
+    assert keep.tolist() == [False, True] and len(merged) == 1 and len(nodes) == 3
+
+
+def test_long_hough_segments_are_split_into_equal_pieces() -> None:
+    edges = np.zeros((100, 300), bool)
+    edges[50, 20:261] = True  # one 240 px line
+    segs = hough_segments(edges, 30, 20.0, 3.0, 100.0, 10)
+    assert segs.shape == (3, 2, 2)  # ceil(240 / 100) pieces, end to end
+    lengths = np.linalg.norm(segs[:, 1] - segs[:, 0], axis=1)
+    assert np.allclose(lengths, lengths[0]) and np.allclose(segs[1:, 0], segs[:-1, 1])
+    assert abs(segs[:, :, 0].min() - 20) <= 1 and abs(segs[:, :, 0].max() - 260) <= 1
+
+
+def test_scanline_smoothing_is_median_then_mean_of_five() -> None:
+    v = np.array([10, 10, 10, 30, 10, 10, 12, 12, 12, 12], np.float32)  # one outlier
+    out = _smooth_rows(v)
+    pad = np.pad(v, 2, mode="edge")
+    med = np.array([np.median(pad[i:i + 5]) for i in range(len(v))], np.float32)
+    pad2 = np.pad(med, 2, mode="edge")
+    ref = np.array([pad2[i:i + 5].mean() for i in range(len(v))], np.float32)
+    assert out.dtype == np.float32 and np.allclose(out, ref, rtol=0, atol=1e-6)
+    assert out[3] < 11  # the outlier is gone
+
+
+def test_template_sampler_reproduces_remap_bilinear() -> None:
+    rng = np.random.default_rng(5)
+    img = rng.random((40, 50, 3)).astype(np.float32)
+    xs = rng.uniform(-1.5, 50.5, 2000).astype(np.float32)
+    ys = rng.uniform(-1.5, 40.5, 2000).astype(np.float32)
+    ref = cv2.remap(img, xs.reshape(1, -1), ys.reshape(1, -1), cv2.INTER_LINEAR,
+                    borderMode=cv2.BORDER_CONSTANT, borderValue=0).reshape(-1, 3)
+    got = np.array([_bilinear(img, float(x), float(y)) for x, y in zip(xs, ys, strict=True)])
+    assert np.abs(got - ref).max() < 1e-6
+
+
+def test_occupancy_grid_of_a_window_matches_the_whole_frame() -> None:
+    t = PixelWorldTransform.from_calibration(StereoCalibration.from_dict(calib()), CAM_H)
+    grid = GridSpec.covering(-3.0, 3.0, -3.0, 3.0, 0.1)
+    mask = np.zeros((H, W), bool)
+    mask[100:140, 150:200] = True
+    mask[60:70, 60:75] = True
+    full = occupancy_grid(mask, t, grid, 0.0)
+    v0, v1, u0, u1 = 40, 280, 30, 290
+    assert full.any()
+    assert np.array_equal(occupancy_grid(mask[v0:v1, u0:u1], t, grid, 0.0, (u0, v0)), full)
 
 
 # --- markers -----------------------------------------------------------------------------------------------
