@@ -15,6 +15,8 @@ UGV) and the goal are masked out by their detections.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import cv2
 import numpy as np
 
@@ -37,25 +39,42 @@ def saturated_mask(hsv_full: np.ndarray, min_saturation: int, min_value: int, mi
     return mask
 
 
-def occupancy_grid(mask_px: np.ndarray, transform: PixelWorldTransform, grid: GridSpec, ground_z_m: float = 0.0,
-                   origin_px: tuple[int, int] = (0, 0)) -> np.ndarray:
-    """Cells whose centre, projected at Z = ``ground_z_m``, falls on (within half a cell of) a masked pixel.
+@dataclass(frozen=True)
+class GridPixels:
+    """Where a grid's cell centres fall in the image at one height (rounded pixels, NaN where they
+    do not), and the radius [px] of half a cell there: what :func:`occupancy_grid` looks up."""
 
-    ``mask_px`` may be a window of the image whose top-left pixel is ``origin_px`` = (u0, v0);
-    cells that project outside the window are free.
-    """
+    u: np.ndarray  # (rows * cols,) float
+    v: np.ndarray
+    half_cell_px: int
+
+
+def grid_pixels(transform: PixelWorldTransform, grid: GridSpec, ground_z_m: float = 0.0) -> GridPixels:
+    """The image pixels of the grid's cell centres at Z = ``ground_z_m``."""
     xs, ys = grid.centres_m()
     pts = np.stack([xs.ravel(), ys.ravel(), np.full(xs.size, ground_z_m)], axis=1)
     uv = transform.world_to_pixel(pts)
     half_cell_px = 0.5 * grid.cell_size_m / transform.ground_scale_m_per_px(ground_z_m)
-    r = max(0, int(np.floor(half_cell_px)))
+    return GridPixels(np.rint(uv[:, 0]), np.rint(uv[:, 1]), max(0, int(np.floor(half_cell_px))))
+
+
+def occupancy_grid(mask_px: np.ndarray, transform: PixelWorldTransform, grid: GridSpec, ground_z_m: float = 0.0,
+                   origin_px: tuple[int, int] = (0, 0), pixels: GridPixels | None = None) -> np.ndarray:
+    """Cells whose centre, projected at Z = ``ground_z_m``, falls on (within half a cell of) a masked pixel.
+
+    ``mask_px`` may be a window of the image whose top-left pixel is ``origin_px`` = (u0, v0);
+    cells that project outside the window are free. ``pixels`` (from :func:`grid_pixels` with the
+    same transform, grid and height) saves projecting the grid again.
+    """
+    px = pixels if pixels is not None else grid_pixels(transform, grid, ground_z_m)
+    r = px.half_cell_px
     m = mask_px.astype(np.uint8)
     if r > 0:
         m = cv2.dilate(m, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1)))
     h, w = m.shape
-    u = np.rint(uv[:, 0]) - origin_px[0]
-    v = np.rint(uv[:, 1]) - origin_px[1]
+    u = px.u - origin_px[0]
+    v = px.v - origin_px[1]
     inside = np.isfinite(u) & np.isfinite(v) & (u >= 0) & (u < w) & (v >= 0) & (v < h)
-    occ = np.zeros(xs.size, bool)
+    occ = np.zeros(u.size, bool)
     occ[inside] = m[v[inside].astype(int), u[inside].astype(int)] > 0
     return occ.reshape(grid.shape)

@@ -20,7 +20,9 @@ The stages and their modules (each module cites its algorithm):
 
 With ``config.parallel`` (the default) a second thread takes the epipolar check and the segments
 (2, 3), the monocular stages (5), the disparity image's corners and edges and the image's Hough
-segments (6), while this thread runs SGBM, the sub-pixel step, the height map and the filters.
+segments and single-image map (6), while this thread runs SGBM, the sub-pixel step, the height map
+and the filters. The sub-pixel step runs in two bands of rows, the second offered to the other
+thread; whatever that thread has not started by the time this one needs it runs here instead.
 SGBM starts on the right image as given and runs again when the check re-aligns it, so both
 orders give the same, bit-identical model (``tests/test_perception_exact.py``).
 
@@ -49,19 +51,28 @@ from perception.goal import GoalDetection, find_goal, goal_in_world
 from perception.grid import GridSpec
 from perception.groundplane import GroundPlane, fit_ground_plane
 from perception.heightmap import build_height_map
-from perception.image_map import occupancy_grid, saturated_mask
+from perception.image_map import GridPixels, grid_pixels, occupancy_grid, saturated_mask
 from perception.kernels import combine_disparity
 from perception.markers import MarkerDetection, StartPose, check_size, find_start, locate_marker, start_pose
 from perception.noise import noise_sigma
 from perception.runtime import blas_threads, opencv_threads, retain_freed_memory
 from perception.scene import Reliability, SceneFeatures, SceneModel
 from perception.stereo import DisparityRange, arena_roi, derive_range, sgbm_disparity
-from perception.subpixel import refine_disparity
+from perception.subpixel import merge_bands, refine_band, refine_disparity, row_bands
 from perception.textureless import segment_disparity, untrusted_band
 from perception.traversability import TraversabilityMap, traversability
 
 _EMPTY2 = np.zeros((0, 2))
 _POOL: tuple[int, ThreadPoolExecutor] | None = None
+_SUBPIXEL_BANDS = 2  # bands of rows of the sub-pixel step (in either order: the same bands, the same result)
+
+
+def _collect(future: Future[Any] | None, fn: Any, *args: Any, **kwargs: Any) -> Any:
+    """The future's result; or, when the second thread has not started it yet, ``fn(*args)`` run
+    here instead of waiting (the tasks are pure functions of their arguments: the same result)."""
+    if future is None or future.cancel():
+        return fn(*args, **kwargs)
+    return future.result()
 
 
 def _executor() -> ThreadPoolExecutor:
@@ -344,7 +355,8 @@ def _disparity_features(combined: np.ndarray, roi4: tuple[int, int, int, int], d
 
 def _image_side(saturated: np.ndarray, edges: np.ndarray, goal_px: np.ndarray, ugv_px: np.ndarray,
                 not_here: np.ndarray, roi4: tuple[int, int, int, int], hough: tuple[Any, ...],
-                transform: PixelWorldTransform, grid: GridSpec) -> tuple[np.ndarray, np.ndarray, float, float]:
+                transform: PixelWorldTransform, grid: GridSpec, pixels: GridPixels | None
+                ) -> tuple[np.ndarray, np.ndarray, float, float]:
     """The Hough segments of the image's edges and the single-image occupancy grid (and their times);
     ``saturated`` is the window ``roi4`` of the saturated-pixel mask."""
     t0 = time.perf_counter()
@@ -353,7 +365,7 @@ def _image_side(saturated: np.ndarray, edges: np.ndarray, goal_px: np.ndarray, u
     seg_img = lines.hough_segments(edges[v0:v1, u0:u1] & allowed, *hough) + np.array([u0, v0], dtype=np.float64)
     t1 = time.perf_counter()
     image_occ = occupancy_grid(saturated & ~goal_px[v0:v1, u0:u1] & ~ugv_px[v0:v1, u0:u1], transform, grid, 0.0,
-                               (u0, v0))
+                               (u0, v0), pixels)
     return seg_img, image_occ, t1 - t0, time.perf_counter() - t1
 
 
@@ -485,6 +497,9 @@ def _perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any
     side_future = pool.submit(side_task, *side_args) if pool is not None else None
     mono_futures = [pool.submit(_after_side, part, side_task, left, gray_l, transform, cfg, roi4)
                     for part in _MONO_PARTS] if (pool is not None and cam_h is not None) else None
+    # where the grid's cells fall in the image (for the single-image map), once the second thread is free
+    pixels_future = pool.submit(grid_pixels, transform, grid, 0.0) if (pool is not None and grid is not None) \
+        else None
     t = tick("setup", t)
 
     side: _SideResult | None = None
@@ -510,8 +525,17 @@ def _perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any
         right, gray_r, sigma_n = side.right, side.gray_r, side.sigma_n
     min_texture = sp.min_texture + 0.5 * sigma_n * sigma_n
     if sp.subpixel:
-        ref = refine_disparity(gray_l, gray_r, raw, sp.subpixel_window_px, min_texture, sp.subpixel_smoothing_px,
-                               roi4, 1.0 if sp.downscale == 1 else 1.5, sp.subpixel_iterations)
+        # in two bands of rows: the second goes to the second thread, and comes back here if that
+        # thread is still busy when the first is done (the same bands either way)
+        sub_args = (gray_l, gray_r, raw, sp.subpixel_window_px, min_texture, sp.subpixel_smoothing_px)
+        sub_kw = {"max_step_px": 1.0 if sp.downscale == 1 else 1.5, "iterations": sp.subpixel_iterations}
+        if pool is not None:
+            top, bottom = row_bands(roi4, _SUBPIXEL_BANDS)
+            later = pool.submit(refine_band, *sub_args, bottom, **sub_kw)
+            first_band = refine_band(*sub_args, top, **sub_kw)
+            ref = merge_bands(raw, [first_band, _collect(later, refine_band, *sub_args, bottom, **sub_kw)])
+        else:
+            ref = refine_disparity(*sub_args, roi4, bands=_SUBPIXEL_BANDS, **sub_kw)
         disp, med_res = ref.disparity_px, ref.median_residual_px
     else:
         disp, med_res = raw, float("nan")
@@ -599,7 +623,7 @@ def _perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any
             if hm.measured.sum() >= 10 else None
         relevelled = before
         if dfeat_future is not None:  # computed on the disparities before re-levelling: again
-            dfeat_future.result()
+            dfeat_future.cancel()  # (if it has started, its result is dropped)
             dfeat_future = pool.submit(_disparity_features, combined, roi4, d_lo, span, interior, f, focal_baseline)
     dfeat_args = (combined, roi4, d_lo, span, interior, f, focal_baseline)
     t = tick("heightmap", t)
@@ -612,10 +636,10 @@ def _perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any
     rim_reach = cfg.maps.rim_reach_windows * sp.subpixel_window_px[0] * ground_px_m
 
     # the monocular half -----------------------------------------------------------------------------
-    if mono_futures is not None:
+    if mono_futures is not None:  # the side task is done: a part not started yet runs here
         mono = {}
-        for fut in mono_futures:
-            mono.update(fut.result())
+        for part, fut in zip(_MONO_PARTS, mono_futures, strict=True):
+            mono.update(_collect(fut, _after_side, part, side_task, left, gray_l, transform, cfg, roi4))
     else:
         mono = _monocular(left, gray_l, side_task.hsv, transform, cfg, roi4)
     for k in ("marker", "goal", "features_image", "image_map"):
@@ -651,7 +675,8 @@ def _perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any
     width_px = u.width_m / ground_px_m
     length_px = u.length_m / ground_px_m
     hough = (f.hough_threshold, width_px, width_px, f.max_segment_length_factor * length_px, f.max_segments)
-    img_args = (mono["saturated"], mono["edges"], goal_px, ugv_px, not_here, roi4, hough, transform, grid)
+    pixels = _collect(pixels_future, grid_pixels, transform, grid, 0.0) if pixels_future is not None else None
+    img_args = (mono["saturated"], mono["edges"], goal_px, ugv_px, not_here, roi4, hough, transform, grid, pixels)
     img_future = pool.submit(_image_side, *img_args) if pool is not None else None
     t = tick("pose", t)
 
@@ -680,10 +705,8 @@ def _perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any
     t = tick("pose", t)
 
     # features ------------------------------------------------------------------------------------------
-    if dfeat_future is not None:
-        dsmooth, dvalid_s, disp_corners, disp_edges_w, depth, t_dfeat = dfeat_future.result()
-    else:
-        dsmooth, dvalid_s, disp_corners, disp_edges_w, depth, t_dfeat = _disparity_features(*dfeat_args)
+    dsmooth, dvalid_s, disp_corners, disp_edges_w, depth, t_dfeat = _collect(dfeat_future, _disparity_features,
+                                                                             *dfeat_args)
     timings["features_corners"] = timings.get("features_corners", 0.0) + t_dfeat
     t = tick("wait_features", t)
     img_corners = mono["image_corners"]
@@ -723,10 +746,7 @@ def _perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any
     allowed = ~not_here[v0:v1, u0:u1]
     seg_dsp = lines.hough_segments(disp_edges_w & allowed, *hough) + origin
     t = tick("features_lines", t)
-    if img_future is not None:
-        seg_img, image_occ, t_lines, t_map = img_future.result()
-    else:
-        seg_img, image_occ, t_lines, t_map = _image_side(*img_args)
+    seg_img, image_occ, t_lines, t_map = _collect(img_future, _image_side, *img_args)
     timings["features_lines"] = timings.get("features_lines", 0.0) + t_lines
     timings["image_map"] = timings.get("image_map", 0.0) + t_map
     t = tick("wait_features", t)

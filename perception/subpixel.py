@@ -253,10 +253,28 @@ class _Workspace(threading.local):
 _WORKSPACE = _Workspace()
 
 
+@dataclass(frozen=True)
+class RefinedBand:
+    """The sub-pixel step on one band of rows of the window (see :func:`refine_band`)."""
+
+    roi: tuple[int, int, int, int]  # (v0, v1, u0, u1) of the band
+    disparity_px: np.ndarray  # float32 (v1 - v0, u1 - u0), NaN invalid
+    residuals: np.ndarray  # float32 residual ratios of the band's sampled pixels
+    n_valid: int  # valid SGBM pixels in the band
+    n_low_texture: int  # of those, rejected for lack of texture
+
+
+def row_bands(roi: tuple[int, int, int, int], n: int) -> list[tuple[int, int, int, int]]:
+    """``roi`` cut into ``n`` bands of rows of (nearly) equal height, top to bottom."""
+    v0, v1, u0, u1 = roi
+    cuts = [v0 + (v1 - v0) * k // n for k in range(n + 1)]
+    return [(cuts[k], cuts[k + 1], u0, u1) for k in range(n) if cuts[k + 1] > cuts[k]]
+
+
 def refine_disparity(left: np.ndarray, right: np.ndarray, disparity_px: np.ndarray, window_px: tuple[int, int],
                      min_texture: float, smoothing_px: int, roi: tuple[int, int, int, int] | None = None,
                      max_step_px: float = 1.0, iterations: int = 1, with_residual: bool = True,
-                     exclude_px: np.ndarray | None = None) -> RefinedDisparity:
+                     exclude_px: np.ndarray | None = None, bands: int = 1) -> RefinedDisparity:
     """Refine ``disparity_px`` (float32, NaN invalid) of the pair (grey images of one shape).
 
     ``roi`` = (v0, v1, u0, u1) limits the work to a window (outside stays as given, unrefined).
@@ -265,9 +283,42 @@ def refine_disparity(left: np.ndarray, right: np.ndarray, disparity_px: np.ndarr
     horizontally (NaN-aware, not across jumps of more than half a pixel). ``exclude_px`` (bool,
     image shape) marks pixels left out of every window's sums -- untextured regions and their rims,
     whose outline would otherwise pull a window to the outline's (pixel-quantised) disparity.
+    ``bands`` > 1 computes the window in that many bands of rows (:func:`refine_band`), each with
+    its own margin of image rows; a band's pixels see the same image rows as in one pass, and only
+    the last bits of the running window sums (and which rows sample the residual) depend on the
+    bands. perceive() runs the bands on its two threads.
     """
     h, w = left.shape
-    v0, v1, u0, u1 = roi if roi is not None else (0, h, 0, w)
+    full = roi if roi is not None else (0, h, 0, w)
+    parts = [refine_band(left, right, disparity_px, window_px, min_texture, smoothing_px, b, max_step_px,
+                         iterations, with_residual, exclude_px) for b in row_bands(full, max(int(bands), 1))]
+    return merge_bands(disparity_px, parts, with_residual)
+
+
+def merge_bands(disparity_px: np.ndarray, parts: list[RefinedBand], with_residual: bool = True
+                ) -> RefinedDisparity:
+    """The refined disparity image from its bands (``disparity_px`` outside them)."""
+    out = disparity_px.copy()
+    for part in parts:
+        v0, v1, u0, u1 = part.roi
+        out[v0:v1, u0:u1] = part.disparity_px
+    med_res = float("nan")
+    if with_residual:
+        vals = np.concatenate([p.residuals for p in parts]) if parts else np.zeros(0, np.float32)
+        med_res = float(np.median(vals)) if vals.size else float("nan")
+    n_valid = sum(p.n_valid for p in parts)
+    low_frac = float(sum(p.n_low_texture for p in parts)) / n_valid if n_valid else 0.0
+    return RefinedDisparity(out, med_res, low_frac)
+
+
+def refine_band(left: np.ndarray, right: np.ndarray, disparity_px: np.ndarray, window_px: tuple[int, int],
+                min_texture: float, smoothing_px: int, roi: tuple[int, int, int, int], max_step_px: float = 1.0,
+                iterations: int = 1, with_residual: bool = True, exclude_px: np.ndarray | None = None
+                ) -> RefinedBand:
+    """The sub-pixel step on the window ``roi`` = (v0, v1, u0, u1) alone (arguments as for
+    :func:`refine_disparity`): its sums read the image rows and columns around it too."""
+    h, w = left.shape
+    v0, v1, u0, u1 = roi
     pad = max(window_px) // 2 + smoothing_px // 2 + 2
     a0, a1 = max(v0 - pad, 0), min(v1 + pad, h)
     b0, b1 = max(u0 - pad, 0), min(u1 + pad, w)
@@ -295,15 +346,10 @@ def refine_disparity(left: np.ndarray, right: np.ndarray, disparity_px: np.ndarr
         d = _lk_update(d, sum_eg, sum_gg, max_step_px, d_bufs[it % 2])
     ok, low = ws.array("ok", shape, np.bool_), ws.array("low", shape, np.bool_)
     _accept(d, d0, valid, sum_gg, float(np.float32(min_texture * n)), max_step_px, ok, low)
-    med_res = float("nan")
-    if with_residual:
-        # residual left after the last update, on every 4th row (a statistic, not a map)
-        vals = _residuals(e, sum_eg, sum_gg, ok, wx, wy, 4)
-        med_res = float(np.median(vals)) if vals.size else float("nan")
+    # residual left after the last update, on every 4th row (a statistic, not a map)
+    vals = _residuals(e, sum_eg, sum_gg, ok, wx, wy, 4) if with_residual else np.zeros(0, np.float32)
     d_new = _smooth_rows(d, ok, smoothing_px if smoothing_px > 1 else 1, 0.5, s)  # s is free again
-    out = disparity_px.copy()
     inner = (slice(v0 - a0, v1 - a0), slice(u0 - b0, u1 - b0))
-    out[v0:v1, u0:u1] = d_new[inner]
     n_valid = int(np.count_nonzero(valid[inner]))
-    low_frac = float(np.count_nonzero(valid[inner] & low[inner])) / n_valid if n_valid else 0.0
-    return RefinedDisparity(out, med_res, low_frac)
+    n_low = int(np.count_nonzero(valid[inner] & low[inner]))
+    return RefinedBand(roi, d_new[inner].copy(), vals, n_valid, n_low)

@@ -24,7 +24,7 @@ from perception.calibration import PixelWorldTransform, StereoCalibration
 from perception.corners import eliminate
 from perception.grid import GridSpec
 from perception.groundplane import fit_ground_plane
-from perception.image_map import occupancy_grid
+from perception.image_map import grid_pixels, occupancy_grid
 from perception.lines import hough_segments, merge_endpoints
 from perception.marker_refine import _bilinear
 from perception.markers import detect_markers, make_detector, start_pose
@@ -145,6 +145,23 @@ def test_subpixel_step_removes_pixel_locking() -> None:
     assert np.nanmedian(np.abs(d - 20.3)) < 0.03
 
 
+def test_subpixel_bands_agree_with_one_pass() -> None:
+    left, right = textured_pair(disparity=20.3)
+    gl, gr = cv2.cvtColor(left, cv2.COLOR_RGB2GRAY), cv2.cvtColor(right, cv2.COLOR_RGB2GRAY)
+    start = np.full(gl.shape, 20.0, np.float32)
+    start[150:170, 100:140] = np.nan  # a hole across the cut between the bands
+    roi = (40, 280, 60, 280)
+    one = refine_disparity(gl, gr, start, (11, 11), 1.0, 9, roi)
+    for bands in (2, 3):
+        split = refine_disparity(gl, gr, start, (11, 11), 1.0, 9, roi, bands=bands)
+        a, b = one.disparity_px, split.disparity_px
+        assert np.array_equal(np.isfinite(a), np.isfinite(b))
+        ok = np.isfinite(a)
+        assert np.abs(a[ok] - b[ok]).max() < 1e-4  # only the running sums' last bits differ
+        assert split.low_texture_fraction == one.low_texture_fraction
+        assert abs(split.median_residual_px - one.median_residual_px) < 0.02  # other rows sampled
+
+
 def test_flat_textured_pair_gives_flat_map_and_reports_missing_start_and_goal() -> None:
     left, right = textured_pair(disparity=D_GROUND)
     scene = perceive(left, right, calib(), PerceptionConfig(arena_size_m=6.0))
@@ -263,6 +280,8 @@ def test_occupancy_grid_of_a_window_matches_the_whole_frame() -> None:
     v0, v1, u0, u1 = 40, 280, 30, 290
     assert full.any()
     assert np.array_equal(occupancy_grid(mask[v0:v1, u0:u1], t, grid, 0.0, (u0, v0)), full)
+    pixels = grid_pixels(t, grid, 0.0)
+    assert np.array_equal(occupancy_grid(mask[v0:v1, u0:u1], t, grid, 0.0, (u0, v0), pixels), full)
 
 
 # --- markers -----------------------------------------------------------------------------------------------
