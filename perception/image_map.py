@@ -22,7 +22,7 @@ import numpy as np
 
 from perception.calibration import PixelWorldTransform
 from perception.grid import GridSpec
-from perception.kernels import label_lookup
+from perception.kernels import components_with_stats, label_lookup
 
 
 def saturated_mask(hsv_full: np.ndarray, min_saturation: int, min_value: int, min_blob_area_px: int,
@@ -32,7 +32,7 @@ def saturated_mask(hsv_full: np.ndarray, min_saturation: int, min_value: int, mi
     if exclude_px is not None:
         mask &= ~exclude_px
     if min_blob_area_px > 1 and mask.any():
-        n, lab, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
+        n, lab, stats = components_with_stats(mask.astype(np.uint8), 8)
         keep = np.zeros(n, bool)
         keep[1:] = stats[1:, cv2.CC_STAT_AREA] >= min_blob_area_px
         mask = label_lookup(keep, lab)

@@ -6,6 +6,7 @@ array) by one pass, with exactly the numpy result.
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 from numba import njit
 
@@ -56,3 +57,57 @@ def combine_disparity(segment_px: np.ndarray, band: np.ndarray, disparity_px: np
     ``disparity_px`` (all float32 windows of one shape, ``out`` may be a view); returns the number
     of finite values of ``out`` inside ``arena``."""
     return int(_combine(segment_px, band, disparity_px, arena, out))
+
+
+@njit(cache=True, nogil=True)
+def _label_stats(labels: np.ndarray, n: int, stats: np.ndarray) -> None:
+    rows, cols = labels.shape
+    left = np.full(n, cols, np.int64)
+    top = np.full(n, rows, np.int64)
+    right = np.full(n, -1, np.int64)  # inclusive
+    bottom = np.full(n, -1, np.int64)
+    area = np.zeros(n, np.int64)
+    # the background (label 0, most pixels) in registers: no chain of stores through memory
+    bl, bt, br, bb, ba = cols, rows, -1, -1, 0
+    for r in range(rows):
+        for c in range(cols):
+            k = labels[r, c]
+            if k == 0:
+                bl = min(bl, c)
+                br = max(br, c)
+                bt = min(bt, r)
+                bb = r
+                ba += 1
+                continue
+            if c < left[k]:
+                left[k] = c
+            if c > right[k]:
+                right[k] = c
+            if r < top[k]:
+                top[k] = r
+            bottom[k] = r
+            area[k] += 1
+    if n > 0:
+        left[0], top[0], right[0], bottom[0], area[0] = bl, bt, br, bb, ba
+    for k in range(n):
+        if area[k] == 0:  # a label without pixels (the background of a full mask): all zero
+            for j in range(5):
+                stats[k, j] = 0
+        else:
+            stats[k, 0] = left[k]
+            stats[k, 1] = top[k]
+            stats[k, 2] = right[k] - left[k] + 1
+            stats[k, 3] = bottom[k] - top[k] + 1
+            stats[k, 4] = area[k]
+
+
+def components_with_stats(mask_u8: np.ndarray, connectivity: int = 8) -> tuple[int, np.ndarray, np.ndarray]:
+    """``cv2.connectedComponentsWithStats`` without the centroids: (number of labels, int32
+    labels, int32 stats (n, 5) = left, top, width, height, area), the same values except that a
+    label without pixels (the background of a mask set everywhere) has all-zero stats. OpenCV
+    labels the image; the stats are one compiled pass over the labels (OpenCV's own stats pass
+    costs about six times its labelling)."""
+    n, labels = cv2.connectedComponents(mask_u8, connectivity=connectivity, ltype=cv2.CV_32S)
+    stats = np.empty((int(n), 5), np.int32)
+    _label_stats(labels, int(n), stats)
+    return int(n), labels, stats

@@ -24,7 +24,7 @@ import cv2
 import numpy as np
 from numba import njit
 
-from perception.kernels import label_lookup
+from perception.kernels import components_with_stats, label_lookup
 
 
 @dataclass(frozen=True)
@@ -86,7 +86,7 @@ def segment_disparity(left_rgb: np.ndarray, right_rgb: np.ndarray, d_min: float,
     if v1 - v0 < 3 or u1 - u0 < 3:
         return SegmentDisparity(disp, top, labels_out, (), flat_out)
     fl = flat_mask(left_rgb[v0:v1, u0:u1], tolerance)
-    n_l, lab_l, stats_l, _ = cv2.connectedComponentsWithStats(fl.astype(np.uint8), connectivity=8)
+    n_l, lab_l, stats_l = components_with_stats(fl.view(np.uint8), 8)
     rows_c, cols_c = fl.shape
     d_mid = 0.5 * (d_min + d_max)
     segments: list[Segment] = []
@@ -111,7 +111,7 @@ def segment_disparity(left_rgb: np.ndarray, right_rgb: np.ndarray, d_min: float,
         if ur1 - ur0 < bw or vr1 - vr0 < bh:
             continue
         fr = flat_mask(right_rgb[vr0:vr1, ur0:ur1], tolerance)
-        n_r, lab_r, stats_r, _ = cv2.connectedComponentsWithStats(fr.astype(np.uint8), connectivity=8)
+        n_r, lab_r, stats_r = components_with_stats(fr.view(np.uint8), 8)
         # partner: the right label most frequent under the segment shifted by the mid disparity
         xs_r = x + u0 - ur0 - int(round(d_mid))
         ys_r = y + v0 - vr0

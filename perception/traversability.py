@@ -36,7 +36,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from perception.kernels import label_lookup
+from perception.kernels import components_with_stats, label_lookup
 
 # reason bits of TraversabilityMap.reasons
 SLOPE, STEP, ROUGH, ELEVATION, UNKNOWN = 1, 2, 4, 8, 16
@@ -63,7 +63,7 @@ def _nan_fill(a: np.ndarray, value: float) -> np.ndarray:
 def _drop_small(mask: np.ndarray, min_cells: float) -> np.ndarray:
     if min_cells <= 1 or not mask.any():
         return mask
-    n, lab, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
+    n, lab, stats = components_with_stats(mask.astype(np.uint8), 8)
     keep = np.zeros(n, bool)
     keep[1:] = stats[1:, cv2.CC_STAT_AREA] >= min_cells
     return label_lookup(keep, lab)

@@ -25,6 +25,7 @@ from perception.corners import eliminate
 from perception.grid import GridSpec
 from perception.groundplane import fit_ground_plane
 from perception.image_map import grid_pixels, occupancy_grid
+from perception.kernels import components_with_stats
 from perception.lines import hough_segments, merge_endpoints
 from perception.marker_refine import _bilinear
 from perception.markers import detect_markers, make_detector, start_pose
@@ -268,6 +269,17 @@ def test_template_sampler_reproduces_remap_bilinear() -> None:
                     borderMode=cv2.BORDER_CONSTANT, borderValue=0).reshape(-1, 3)
     got = np.array([_bilinear(img, float(x), float(y)) for x, y in zip(xs, ys, strict=True)])
     assert np.abs(got - ref).max() < 1e-6
+
+
+def test_components_with_stats_match_opencv() -> None:
+    rng = np.random.default_rng(11)
+    masks = [(rng.random((60 + i, 90 - i)) < q).astype(np.uint8) for i, q in enumerate((0.05, 0.3, 0.55, 0.8, 1.0))]
+    masks.append(np.zeros((20, 30), np.uint8))
+    for m in masks:
+        n0, l0, s0, _ = cv2.connectedComponentsWithStats(m, connectivity=8)
+        n1, l1, s1 = components_with_stats(m, 8)
+        has = s0[:, cv2.CC_STAT_AREA] > 0  # a label without pixels has all-zero stats here
+        assert n1 == n0 and np.array_equal(l1, l0) and np.array_equal(s1[has], s0[has]) and not s1[~has].any()
 
 
 def test_occupancy_grid_of_a_window_matches_the_whole_frame() -> None:
