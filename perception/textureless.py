@@ -48,10 +48,22 @@ class SegmentDisparity:
 def flat_mask(rgb: np.ndarray, tolerance: float) -> np.ndarray:
     """Pixels whose 3x3 neighbourhood varies by at most ``tolerance`` grey levels in every channel."""
     grad = cv2.morphologyEx(np.ascontiguousarray(rgb), cv2.MORPH_GRADIENT, np.ones((3, 3), np.uint8))
-    if grad.ndim == 3:
-        c0, c1, c2 = cv2.split(grad)
-        grad = cv2.max(cv2.max(c0, c1), c2)
-    return grad <= tolerance
+    if grad.ndim != 3:
+        return grad <= tolerance
+    out = np.empty(grad.shape[:2], np.bool_)
+    _all_channels_within(grad, float(tolerance), out)
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _all_channels_within(grad: np.ndarray, tolerance: float, out: np.ndarray) -> None:
+    rows, cols, channels = grad.shape
+    for r in range(rows):
+        for c in range(cols):
+            g = grad[r, c, 0]
+            for k in range(1, channels):
+                g = max(g, grad[r, c, k])
+            out[r, c] = g <= tolerance
 
 
 def _row_ends(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
