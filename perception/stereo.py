@@ -17,6 +17,7 @@ from types import MappingProxyType
 
 import cv2
 import numpy as np
+from numba import njit
 
 from perception.config import StereoParams
 
@@ -99,11 +100,31 @@ def sgbm_disparity(left_gray: np.ndarray, right_gray: np.ndarray, rng: Disparity
     lc = np.ascontiguousarray(left_gray[v0:v1, uc:u1])
     rc = np.ascontiguousarray(right_gray[v0:v1, uc:u1])
     raw = matcher.compute(lc, rc)
-    disp = raw.astype(np.float32) * (1.0 / 16.0)
-    disp[raw < rng.min_disparity * 16] = np.nan
-    out = np.full((h, w), np.nan, np.float32)
-    out[v0:v1, u0:u1] = disp[:, u0 - uc:]
+    out = np.empty((h, w), np.float32)
+    _fixed_to_disparity(raw, u0 - uc, v0, u0, rng.min_disparity * 16, out)
     return out
+
+
+@njit(cache=True, nogil=True)
+def _fixed_to_disparity(raw: np.ndarray, col0: int, v0: int, u0: int, min_fixed: int, out: np.ndarray) -> None:
+    """``out`` = SGBM's 1/16-px fixed-point values ``raw[:, col0:]`` in pixels at rows v0.., columns
+    u0.. (NaN below ``min_fixed``, SGBM's "no match"), NaN everywhere else."""
+    h, w = out.shape
+    rows, cols = raw.shape[0], raw.shape[1] - col0
+    nan = np.float32(np.nan)
+    for r in range(h):
+        i = r - v0
+        if i < 0 or i >= rows:
+            for c in range(w):
+                out[r, c] = nan
+            continue
+        for c in range(w):
+            j = c - u0
+            if j < 0 or j >= cols:
+                out[r, c] = nan
+            else:
+                q = raw[i, col0 + j]
+                out[r, c] = np.float32(q) * np.float32(0.0625) if q >= min_fixed else nan
 
 
 def _sgbm_downscaled(left_gray: np.ndarray, right_gray: np.ndarray, rng: DisparityRange, params: StereoParams,

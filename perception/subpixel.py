@@ -326,7 +326,7 @@ def refine_band(left: np.ndarray, right: np.ndarray, disparity_px: np.ndarray, w
     shape = (a1 - a0, b1 - b0)
     ws = _WORKSPACE
     d0, valid = ws.array("d0", shape, np.float32), ws.array("valid", shape, np.bool_)
-    d_hi = _start(np.ascontiguousarray(disparity_px[a0:a1, b0:b1], dtype=np.float32), d0, valid)
+    d_hi = _start(np.asarray(disparity_px[a0:a1, b0:b1], dtype=np.float32), d0, valid)  # a view: no copy
     rb0 = max(b0 - int(np.ceil(d_hi + max_step_px)) - 2, 0)
     # the warp reads the right image in the window [a0, a1) x [rb0, b1), in that window's coordinates
     rf = np.ascontiguousarray(right[a0:a1, rb0:b1])
