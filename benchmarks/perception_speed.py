@@ -9,7 +9,9 @@ The machine's state is printed beside the figures: this 2-core machine shares it
 much of the second core it gives varies over minutes (seen: from about 1.9 cores' worth down to
 about 1.3). The probe times one SGBM call on the first pair alone, then two at once in two threads
 (OpenCV single-threaded, the GIL released): "capacity" = 2 x alone / together (medians over the
-rounds), 2.0 meaning two free cores. A probe round runs after every 5 timed calls.
+rounds), 2.0 meaning two free cores. A probe round runs after every 5 timed calls. The "alone"
+time also shows how fast the host runs even one core: about 32-36 ms when it is quiet, seen up to
+52 ms when it is not (then every figure is slower by about as much, whatever the capacity).
 
 ``--compare-runtime`` runs the benchmark in fresh processes, alternating, with perception's
 process-level settings (perception/runtime.py) on and off, and prints them side by side: they are

@@ -60,8 +60,10 @@ class GridSpec:
 
     def disc_mask(self, centre_xy_m: tuple[float, float], radius_m: float) -> np.ndarray:
         """Cells whose centre lies within ``radius_m`` of a world point."""
-        xs, ys = self.centres_m()
-        return np.hypot(xs - centre_xy_m[0], ys - centre_xy_m[1]) <= radius_m
+        rows, cols = self.shape
+        xs = self.origin_m[0] + self.cell_size_m * np.arange(cols)
+        ys = self.origin_m[1] + self.cell_size_m * np.arange(rows)
+        return np.hypot(xs[None, :] - centre_xy_m[0], ys[:, None] - centre_xy_m[1]) <= radius_m
 
     def to_dict(self) -> dict:
         return {"origin_m": list(self.origin_m), "cell_size_m": self.cell_size_m, "shape": list(self.shape)}
