@@ -221,8 +221,9 @@ def build_height_map(grid: GridSpec, transform: PixelWorldTransform, disparity_p
         vv, uu = np.nonzero(seg_here)
         vv, uu = vv + v0, uu + u0
         uv = np.stack([uu, vv], axis=1).astype(np.float64)
-        pos = transform.pixel_to_world(uv, transform.depth_from_disparity(segment_disparity_px[vv, uu]))
-        top = transform.pixel_to_world(uv, transform.depth_from_disparity(segment_top_px[vv, uu]))
+        rays = transform.rays(uv)  # pixel_to_world's rays, once for both depths
+        pos = rays * transform.depth_from_disparity(segment_disparity_px[vv, uu])[:, None] + transform.position_m
+        top = rays * transform.depth_from_disparity(segment_top_px[vv, uu])[:, None] + transform.position_m
         sok = np.isfinite(pos[:, 0]) & np.isfinite(top[:, 2])
         scnt, stot = _splat(grid, pos[:, 0], pos[:, 1], top[:, 2], sok)
         # the silhouette wins where it has the majority of (full-resolution) samples

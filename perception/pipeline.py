@@ -50,7 +50,7 @@ from perception.edges import canny_edges, smoothed
 from perception.goal import GoalDetection, find_goal, goal_in_world
 from perception.grid import GridSpec
 from perception.groundplane import GroundPlane, fit_ground_plane
-from perception.heightmap import build_height_map
+from perception.heightmap import HeightMap, build_height_map
 from perception.image_map import GridPixels, grid_pixels, occupancy_grid, saturated_mask
 from perception.kernels import combine_disparity
 from perception.markers import MarkerDetection, StartPose, check_size, find_start, locate_marker, start_pose
@@ -369,6 +369,27 @@ def _image_side(saturated: np.ndarray, edges: np.ndarray, goal_px: np.ndarray, u
     return seg_img, image_occ, t1 - t0, time.perf_counter() - t1
 
 
+def _traversability_map(hm: HeightMap, plane: GroundPlane | None, xs: np.ndarray, ys: np.ndarray, grid: GridSpec,
+                        cfg: PerceptionConfig, ground_px_m: float, rim_reach_m: float
+                        ) -> tuple[TraversabilityMap | None, float]:
+    """The traversability filters on the height map relative to the ground plane (None without a
+    plane), and the time taken."""
+    t0 = time.perf_counter()
+    if plane is None:
+        return None, 0.0
+    sp, u = cfg.stereo, cfg.ugv
+    rel = hm.height_m - plane.height_at(xs, ys).astype(np.float32)
+    inliers = hm.measured & (np.abs(rel) < 4.685 * max(plane.sigma_m, 1e-4))
+    min_area = cfg.maps.min_obstacle_area_m2
+    if min_area is None:
+        win_m = sp.subpixel_window_px[0] * ground_px_m
+        min_area = win_m * win_m
+    tmap = traversability(rel, hm.known, inliers, hm.measured, grid.cell_size_m, u.climbable_slope_deg,
+                          u.climbable_step_m, cfg.maps.noise_k, cfg.maps.roughness_window_m,
+                          min_area, cfg.maps.unknown_is_obstacle, rim_reach_m, cfg.maps.elevation_filter)
+    return tmap, time.perf_counter() - t0
+
+
 def _ugv_disc_px(pose: StartPose | None, transform: PixelWorldTransform, radius_m: float, shape: tuple[int, int]
                  ) -> np.ndarray:
     mask = np.zeros(shape, np.uint8)
@@ -634,6 +655,9 @@ def _perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any
     plane_coef = plane.coefficients if plane is not None else (0.0, 0.0, 0.0)
     ground_px_m = transform.ground_scale_m_per_px(plane_coef[0])
     rim_reach = cfg.maps.rim_reach_windows * sp.subpixel_window_px[0] * ground_px_m
+    # the traversability filters: on the second thread, while this one places the start and the goal
+    trav_args = (hm, plane, xs, ys, grid, cfg, ground_px_m, rim_reach)
+    trav_future = pool.submit(_traversability_map, *trav_args) if pool is not None else None
 
     # the monocular half -----------------------------------------------------------------------------
     if mono_futures is not None:  # the side task is done: a part not started yet runs here
@@ -668,7 +692,7 @@ def _perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any
     status["goal"] = "ok" if goal is not None else f"not_found: {goal_error}"
 
     # the single-image map (saturated pixels minus the goal and the UGV, depth-blind onto Z = 0) and
-    # the Hough segments of the image's edges: on the second thread, beside the traversability filters
+    # the Hough segments of the image's edges: on the second thread, after the traversability filters
     goal_px = _goal_disc_px(goal, shape, 1.2)
     ugv_px = _ugv_disc_px(start, transform, u.footprint_radius_m, shape)
     not_here = goal_px | ugv_px | ~interior
@@ -680,21 +704,10 @@ def _perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any
     img_future = pool.submit(_image_side, *img_args) if pool is not None else None
     t = tick("pose", t)
 
-    tmap: TraversabilityMap | None = None
-    if plane is not None:
-        rel = hm.height_m - plane.height_at(xs, ys).astype(np.float32)
-        inliers = hm.measured & (np.abs(rel) < 4.685 * max(plane.sigma_m, 1e-4))
-        min_area = cfg.maps.min_obstacle_area_m2
-        if min_area is None:
-            win_m = sp.subpixel_window_px[0] * ground_px_m
-            min_area = win_m * win_m
-        tmap = traversability(rel, hm.known, inliers, hm.measured, grid.cell_size_m, u.climbable_slope_deg,
-                              u.climbable_step_m, cfg.maps.noise_k, cfg.maps.roughness_window_m,
-                              min_area, cfg.maps.unknown_is_obstacle, rim_reach, cfg.maps.elevation_filter)
-        obstacles = tmap.obstacle.copy()
-    else:
-        obstacles = np.ones(grid.shape, bool)  # nothing known: nothing is safe
-    t = tick("traversability", t)
+    tmap, t_trav = _collect(trav_future, _traversability_map, *trav_args)
+    timings["traversability"] = t_trav
+    obstacles = tmap.obstacle.copy() if tmap is not None else np.ones(grid.shape, bool)  # nothing known: nothing safe
+    t = tick("wait_traversability", t)
 
     # clear the UGV's body and the goal disc: they are not obstacles
     clear_r = u.footprint_radius_m + rim_reach
