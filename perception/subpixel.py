@@ -229,7 +229,7 @@ def _smooth_rows(d: np.ndarray, ok: np.ndarray, width: int, max_jump: float, out
 
 
 class _Workspace(threading.local):
-    """Scratch arrays of :func:`refine_disparity`, kept per thread between calls.
+    """Scratch arrays of :func:`refine_band`, kept per thread between calls.
 
     The step needs a dozen image-sized temporaries. Allocated afresh on every call, each is a new
     mapping that the kernel faults in page by page (about 3500 page faults, a quarter of the
