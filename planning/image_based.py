@@ -32,7 +32,11 @@ Configurations.
   candidates inside inflated obstacles are dropped; and (3) an edge segment counts as an obstacle
   edge only where the selected map corroborates it: at least half of its points must lie within
   ``corroboration_m`` of an occupied cell (Hough segments on ground texture, with no obstacle
-  under them, would otherwise wall off free ground).
+  under them, would otherwise wall off free ground); and (4) the ends of those edge segments give
+  candidates too (``planning.visibility.segment_end_candidates``, lifted like the corners): a
+  fattened edge segment is an obstacle of the visibility test, and where it reaches beyond what
+  the map shows, neither perception's corners nor the map's give a way around its ends (seen:
+  start and goal left unconnected on paper scenes 1 and 3).
 """
 
 from __future__ import annotations
@@ -49,6 +53,7 @@ from planning.grid_corners import contour_corner_candidates
 from planning.grid_query import endpoint_failure
 from planning.inflate import inflate_occupancy
 from planning.problem import GridMap, PlanProblem, PlanResult, failure, success
+from planning.visibility import segment_end_candidates
 from planning.visibility_search import visibility_astar
 
 
@@ -82,13 +87,14 @@ class ImageBasedPlanner:
     max_grid_corners: int = 400
     corroborate_segments: bool | None = None  # None -> (not paper_faithful)
     corroboration_m: float = 0.15  # a corroborated segment point lies this close to an occupied cell
+    segment_end_corners: bool | None = None  # None -> (not paper_faithful)
     name: str = "image_based"
 
     def __post_init__(self) -> None:
         for fname in ("paper_faithful", "lift"):
             if not isinstance(getattr(self, fname), bool):
                 raise ValueError(f"{fname} must be a bool, got {getattr(self, fname)!r}")
-        for fname in ("grid_clearance_check", "grid_corners", "corroborate_segments"):
+        for fname in ("grid_clearance_check", "grid_corners", "corroborate_segments", "segment_end_corners"):
             value = getattr(self, fname)
             if value is not None and not isinstance(value, bool):
                 raise ValueError(f"{fname} must be a bool or None, got {value!r}")
@@ -112,6 +118,10 @@ class ImageBasedPlanner:
     @property
     def uses_corroboration(self) -> bool:
         return (not self.paper_faithful) if self.corroborate_segments is None else self.corroborate_segments
+
+    @property
+    def uses_segment_end_corners(self) -> bool:
+        return (not self.paper_faithful) if self.segment_end_corners is None else self.segment_end_corners
 
     def plan(self, problem: PlanProblem) -> PlanResult:
         t0 = time.perf_counter()
@@ -152,6 +162,11 @@ class ImageBasedPlanner:
                 corners = corners[ok]
             parts.append(corners)
             stats["feature_corners"] = float(feats.corners_m.shape[0])
+        if self.uses_segment_end_corners and segments.shape[0]:
+            clearance = radius + float(self.lift_margin_m)
+            ends, ok = lift_corners_compiled(segment_end_candidates(segments, clearance), segments, clearance)
+            parts.append(ends[ok])
+            stats["segment_end_corners"] = float(ok.sum())
         if self.uses_grid_corners and grid is not None and blocked is not None:
             gc = contour_corner_candidates(blocked, grid, max_corners=self.max_grid_corners)
             parts.append(gc)

@@ -127,6 +127,26 @@ def extend_segments(segments_m: np.ndarray, length_m: float) -> tuple[np.ndarray
     return seg[:, 0, :] - length_m * unit_ab, seg[:, 1, :] + length_m * unit_ab
 
 
+def segment_end_candidates(segments_m: np.ndarray, clearance_m: float) -> np.ndarray:
+    """Way-point candidates around the ends of obstacle segments: (4M, 2) points.
+
+    A segment fattened by ``clearance_m`` (and extended by it at both ends, as in
+    :func:`lift_corners`) is an obstacle of the visibility test like any other; the shortest way
+    around it passes its ends. Each end gets two candidates, ``clearance_m`` beyond the end along
+    the segment and ``clearance_m`` to either side of it: the corners of the extended, fattened
+    segment. Zero-length segments give none.
+    """
+    seg = np.asarray(segments_m, dtype=np.float64).reshape(-1, 2, 2)
+    ab = seg[:, 1, :] - seg[:, 0, :]
+    length = np.hypot(ab[:, 0], ab[:, 1])
+    seg, ab, length = seg[length > 0.0], ab[length > 0.0], length[length > 0.0]
+    unit = ab / length[:, None]
+    normal = np.stack([-unit[:, 1], unit[:, 0]], axis=1)
+    out = [end + clearance_m * (outward + side * normal)
+           for end, outward in ((seg[:, 0, :], -unit), (seg[:, 1, :], unit)) for side in (-1.0, 1.0)]
+    return np.concatenate(out, axis=0) if seg.shape[0] else np.zeros((0, 2))
+
+
 def lift_corners(
     corners_m: np.ndarray, segments_m: np.ndarray, clearance_m: float, iterations: int = 12
 ) -> tuple[np.ndarray, np.ndarray]:

@@ -292,3 +292,30 @@ def test_default_config_ignores_segments_the_map_does_not_corroborate() -> None:
     assert default.success and default.cost_m == pytest.approx(2.0, abs=1e-9)
     paper = make_planner("image_based_paper").plan(problem)
     assert not paper.success or paper.cost_m > 2.0 + 1e-6
+
+
+def test_segment_ends_give_a_way_around_an_edge_longer_than_the_map_shows() -> None:
+    """A wall the map shows from y = 1 to 3 m, its Hough edge from 0.6 to 3.4 m: the map's corners sit
+    inside the edge's reach, so only candidates around the edge's ends lead past it."""
+    from planning.visibility import segment_end_candidates
+
+    occ = np.zeros((81, 81), dtype=bool)
+    occ[20:61, 40] = True  # x = 2.0 m, y = 1.0 .. 3.0 m
+    grid = GridMap(occ, 0.05, (0.0, 0.0))
+    edge = np.array([[[2.0, 0.6], [2.0, 3.4]]])
+    feats = Features(np.array([[0.5, 3.8]]), edge)
+    problem = PlanProblem(grid, None, (1.0, 2.0), (3.0, 2.0), 0.2, features=feats)
+    ends = segment_end_candidates(edge, 0.22)
+    assert np.allclose(np.sort(ends, axis=0), np.sort(np.array([[1.78, 0.38], [2.22, 0.38], [1.78, 3.62],
+                                                                [2.22, 3.62]]), axis=0))
+    without = make_planner("image_based", segment_end_corners=False).plan(problem)
+    assert not without.success and "not connected" in without.reason
+    result = make_planner("image_based").plan(problem)
+    assert result.success and result.stats["segment_end_corners"] == 4
+    # around an end, keeping the clearance from the edge and off the inflated map
+    wp = result.waypoints_m
+    assert wp[:, 1].min() < 0.6 - 0.2 or wp[:, 1].max() > 3.4 + 0.2
+    assert edges_clear_of_segments(wp[:-1], wp[1:], edge, 0.2).all()
+    assert path_is_collision_free(grid, inflate_occupancy(occ, 0.2, 0.05), wp)
+    assert segment_end_candidates(np.zeros((0, 2, 2)), 0.2).shape == (0, 2)
+    assert segment_end_candidates(np.array([[[1.0, 1.0], [1.0, 1.0]]]), 0.2).shape == (0, 2)
