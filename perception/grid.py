@@ -51,18 +51,19 @@ class GridSpec:
         a = np.atleast_2d(np.asarray(rc))
         return (a[:, 0] >= 0) & (a[:, 0] < self.shape[0]) & (a[:, 1] >= 0) & (a[:, 1] < self.shape[1])
 
+    def axes_m(self) -> tuple[np.ndarray, np.ndarray]:
+        """(xs (cols,), ys (rows,)): the world x of each column's and y of each row's cell centres."""
+        rows, cols = self.shape
+        return (self.origin_m[0] + self.cell_size_m * np.arange(cols),
+                self.origin_m[1] + self.cell_size_m * np.arange(rows))
+
     def centres_m(self) -> tuple[np.ndarray, np.ndarray]:
         """(xs, ys) arrays of the grid's shape with the world coordinates of each cell centre."""
-        rows, cols = self.shape
-        xs = self.origin_m[0] + self.cell_size_m * np.arange(cols)
-        ys = self.origin_m[1] + self.cell_size_m * np.arange(rows)
-        return np.meshgrid(xs, ys)
+        return np.meshgrid(*self.axes_m())
 
     def disc_mask(self, centre_xy_m: tuple[float, float], radius_m: float) -> np.ndarray:
         """Cells whose centre lies within ``radius_m`` of a world point."""
-        rows, cols = self.shape
-        xs = self.origin_m[0] + self.cell_size_m * np.arange(cols)
-        ys = self.origin_m[1] + self.cell_size_m * np.arange(rows)
+        xs, ys = self.axes_m()
         return np.hypot(xs[None, :] - centre_xy_m[0], ys[:, None] - centre_xy_m[1]) <= radius_m
 
     def to_dict(self) -> dict:

@@ -551,10 +551,12 @@ def _perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any
         sub_args = (gray_l, gray_r, raw, sp.subpixel_window_px, min_texture, sp.subpixel_smoothing_px)
         sub_kw = {"max_step_px": 1.0 if sp.downscale == 1 else 1.5, "iterations": sp.subpixel_iterations}
         if pool is not None:
-            top, bottom = row_bands(roi4, _SUBPIXEL_BANDS)
-            later = pool.submit(refine_band, *sub_args, bottom, **sub_kw)
-            first_band = refine_band(*sub_args, top, **sub_kw)
-            ref = merge_bands(raw, [first_band, _collect(later, refine_band, *sub_args, bottom, **sub_kw)])
+            first, *rest = row_bands(roi4, _SUBPIXEL_BANDS)
+            later = [pool.submit(refine_band, *sub_args, band, **sub_kw) for band in rest]
+            parts = [refine_band(*sub_args, first, **sub_kw)]
+            parts += [_collect(fut, refine_band, *sub_args, band, **sub_kw)
+                      for fut, band in zip(later, rest, strict=True)]
+            ref = merge_bands(raw, parts)
         else:
             ref = refine_disparity(*sub_args, roi4, bands=_SUBPIXEL_BANDS, **sub_kw)
         disp, med_res = ref.disparity_px, ref.median_residual_px
@@ -607,8 +609,8 @@ def _perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any
     # features inside the arena only, away from its outline (the edge of the survey, not an obstacle)
     interior = cv2.erode(arena_px.astype(np.uint8), np.ones((2 * margin + 1, 2 * margin + 1), np.uint8)) > 0
     focal_baseline = transform.fx * transform.baseline_m
-    dfeat_future = pool.submit(_disparity_features, combined, roi4, d_lo, span, interior, f, focal_baseline) \
-        if pool is not None else None
+    dfeat_args = (combined, roi4, d_lo, span, interior, f, focal_baseline)
+    dfeat_future = pool.submit(_disparity_features, *dfeat_args) if pool is not None else None
     t = tick("features_corners", t)
 
     # height map, ground plane, traversability ---------------------------------------------------------
@@ -643,10 +645,10 @@ def _perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any
         plane = fit_ground_plane(xs[hm.measured], ys[hm.measured], hm.height_m[hm.measured]) \
             if hm.measured.sum() >= 10 else None
         relevelled = before
+        dfeat_args = (combined, *dfeat_args[1:])
         if dfeat_future is not None:  # computed on the disparities before re-levelling: again
             dfeat_future.cancel()  # (if it has started, its result is dropped)
-            dfeat_future = pool.submit(_disparity_features, combined, roi4, d_lo, span, interior, f, focal_baseline)
-    dfeat_args = (combined, roi4, d_lo, span, interior, f, focal_baseline)
+            dfeat_future = pool.submit(_disparity_features, *dfeat_args)
     t = tick("heightmap", t)
     stereo_ok = valid_fraction >= cfg.min_valid_fraction and plane is not None
     status["stereo"] = "ok" if stereo_ok else (
