@@ -16,7 +16,7 @@ import time
 import gymnasium as gym
 import numpy as np
 
-import envs  # noqa: F401  (registers StereoPath-v0)
+import stereopath  # noqa: F401  (registers StereoPath-v0)
 
 
 def time_resets(n: int) -> list[float]:

@@ -15,8 +15,8 @@ import time
 
 import gymnasium as gym
 
-import envs  # noqa: F401
-from control.agent import Agent, AgentConfig
+import stereopath  # noqa: F401  (registers StereoPath-v0)
+from stereopath.control.agent import Agent, AgentConfig
 
 
 def one_episode(seed: int, planner: str) -> dict[str, float]:

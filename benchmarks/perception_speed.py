@@ -39,9 +39,9 @@ import cv2
 import gymnasium as gym
 import numpy as np
 
-import envs  # noqa: F401  (registers StereoPath-v0)
-from perception import PerceptionConfig, perceive
-from perception.stereo import arena_roi, sgbm_disparity
+import stereopath  # noqa: F401  (registers StereoPath-v0)
+from stereopath.perception import PerceptionConfig, perceive
+from stereopath.perception.stereo import arena_roi, sgbm_disparity
 
 # process-level settings compared by --compare-runtime: (retain_freed_memory, opencv_threads, blas_threads)
 VARIANTS = {"defaults": (True, 1, 1), "no_thread_limits": (True, None, None), "no_runtime_tuning": (False, None, None)}

@@ -28,11 +28,11 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from planning import Features, GridMap, PlanProblem, make_planner, ompl_available  # noqa: E402
-from planning.astar_reference import astar_grid_reference  # noqa: E402
-from planning.grid_query import prepare_grid_query  # noqa: E402
-from planning.inflate import inflate_occupancy  # noqa: E402
-from planning.path_check import path_is_collision_free  # noqa: E402
+from stereopath.planning import Features, GridMap, PlanProblem, make_planner, ompl_available  # noqa: E402
+from stereopath.planning.astar_reference import astar_grid_reference  # noqa: E402
+from stereopath.planning.grid_query import prepare_grid_query  # noqa: E402
+from stereopath.planning.inflate import inflate_occupancy  # noqa: E402
+from stereopath.planning.path_check import path_is_collision_free  # noqa: E402
 
 PAPER_S = {"astar": (109.42, 157.78), "prm": (2.52, 4.89), "image_based": (1.61, 3.38)}
 MOVINGAI = ROOT.parent / "shared" / "external" / "movingai"

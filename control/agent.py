@@ -17,14 +17,14 @@ from typing import Any
 
 import numpy as np
 
-from control.limits import MotionLimits
-from control.localization import LocalizationConfig, PoseEKF
-from control.pure_pursuit import PurePursuitConfig, RegulatedPurePursuit
-from control.simplify import simplify_polyline
-from control.smoothing import Trajectory, smooth_path
-from planning.inflate import inflate_occupancy
-from planning.problem import Features, GridMap, PlanProblem, PlanResult
-from planning.registry import make_planner
+from stereopath.control.limits import MotionLimits
+from stereopath.control.localization import LocalizationConfig, PoseEKF
+from stereopath.control.pure_pursuit import PurePursuitConfig, RegulatedPurePursuit
+from stereopath.control.simplify import simplify_polyline
+from stereopath.control.smoothing import Trajectory, smooth_path
+from stereopath.planning.inflate import inflate_occupancy
+from stereopath.planning.problem import Features, GridMap, PlanProblem, PlanResult
+from stereopath.planning.registry import make_planner
 
 MAP_KINDS = ("depth-aware", "depth-blind")
 
@@ -94,7 +94,7 @@ class Agent:
 
     # --- reset: perceive, plan, smooth --------------------------------------------------------------
     def reset(self, obs: dict[str, np.ndarray], info: dict[str, Any]) -> AgentStatus:
-        from perception import MarkerNotFoundError, PerceptionError, perceive
+        from stereopath.perception import MarkerNotFoundError, PerceptionError, perceive
 
         self._calibration = info["calibration"]
         cfg = self.config
@@ -150,7 +150,7 @@ class Agent:
         return status
 
     def _perception_config(self) -> Any:
-        from perception.config import PerceptionConfig
+        from stereopath.perception.config import PerceptionConfig
 
         return PerceptionConfig.from_ugv_info(self.ugv)
 
@@ -204,7 +204,7 @@ class Agent:
         return np.array([cmd.v_mps, cmd.omega_radps], np.float32)
 
     def _marker_fix(self, image: np.ndarray, origin_px: np.ndarray) -> tuple[float, float, float] | None:
-        from perception import detect_start
+        from stereopath.perception import detect_start
 
         assert self._calibration is not None
         cal = dict(self._calibration)

@@ -38,8 +38,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from control.limits import MotionLimits
-from control.smoothing import Trajectory
+from stereopath.control.limits import MotionLimits
+from stereopath.control.smoothing import Trajectory
 
 _PATH_SPACING_M = 0.01  # [m] vertex spacing of the internal path
 _SEARCH_WINDOW_EXTRA_M = 0.5  # [m] progress search window beyond the largest lookahead

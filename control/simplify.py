@@ -19,7 +19,7 @@ import math
 
 import numpy as np
 
-from control.smoothing import OccupancyFn, grid_occupancy
+from stereopath.control.smoothing import OccupancyFn, grid_occupancy
 
 
 def _chord_distances(points: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -56,7 +56,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import ruckig
 
-from control.limits import MotionLimits
+from stereopath.control.limits import MotionLimits
 
 # (M, 2) world points [m] -> (M,) bool, True where the UGV centre must not be.
 OccupancyFn = Callable[[np.ndarray], np.ndarray]

@@ -17,9 +17,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from envs.terrain import BOX, HILL, PIT, Terrain
-from planning.astar import astar_grid_kernel
-from planning.theta_star import theta_star_kernel
+from stereopath.envs.terrain import BOX, HILL, PIT, Terrain
+from stereopath.planning.astar import astar_grid_kernel
+from stereopath.planning.theta_star import theta_star_kernel
 
 
 def footprint_points_body(length_m: float = 0.40, width_m: float = 0.41, n: int = 5) -> np.ndarray:

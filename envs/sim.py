@@ -3,7 +3,7 @@
 :class:`Sim` owns one ``BulletClient`` (DIRECT, no GUI), so two envs in one process never share
 state: every call goes through ``self.client``, which passes its own client id. Bodies are looked up
 by name (``sim.body("ugv")``); named getters (``ugv_pose()``, ``wheel_speeds_radps()``) read the
-physics; ``render(camera)`` draws a :class:`~envs.cameras.PinholeCamera` with TinyRenderer.
+physics; ``render(camera)`` draws a :class:`~stereopath.envs.cameras.PinholeCamera` with TinyRenderer.
 """
 
 from __future__ import annotations
@@ -24,8 +24,8 @@ import numpy as np
 import pybullet
 from pybullet_utils import bullet_client
 
-from envs.cameras import PinholeCamera
-from envs.terrain import BOX_RGB, GOAL_RGB, Terrain
+from stereopath.envs.cameras import PinholeCamera
+from stereopath.envs.terrain import BOX_RGB, GOAL_RGB, Terrain
 
 WHEEL_RADIUS_M = 0.07
 WHEEL_TRACK_M = 0.37
@@ -165,7 +165,7 @@ class Sim:
 
     def load_ugv(self, xy_m: tuple[float, float], yaw_rad: float, ground_z_m: float, marker_id: int) -> None:
         c = self.client
-        with resources.as_file(resources.files("assets")) as assets_dir:
+        with resources.as_file(resources.files("stereopath.assets")) as assets_dir:
             urdf = Path(assets_dir) / "ugv.urdf"
             ugv = c.loadURDF(str(urdf), basePosition=[xy_m[0], xy_m[1], ground_z_m + BASE_HEIGHT_M + 0.005],
                              baseOrientation=c.getQuaternionFromEuler([0, 0, yaw_rad]),

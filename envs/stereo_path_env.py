@@ -10,11 +10,11 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from envs.cameras import PinholeCamera, StereoRig, make_rig, nadir_camera, rotation_xyz
-from envs.config import StereoPathConfig, config_from_kwargs
-from envs.scoring import Scorer
-from envs.sim import BASE_HEIGHT_M, Sim, body_velocity, wheel_targets
-from envs.terrain import PIT, Terrain, generate
+from stereopath.envs.cameras import PinholeCamera, StereoRig, make_rig, nadir_camera, rotation_xyz
+from stereopath.envs.config import StereoPathConfig, config_from_kwargs
+from stereopath.envs.scoring import Scorer
+from stereopath.envs.sim import BASE_HEIGHT_M, Sim, body_velocity, wheel_targets
+from stereopath.envs.terrain import PIT, Terrain, generate
 
 #: circumscribed radius of the UGV's footprint [m] (chassis 0.40 x 0.41 m incl. wheels)
 UGV_FOOTPRINT_RADIUS_M = 0.29

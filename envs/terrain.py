@@ -5,7 +5,7 @@ one scene: the height grid [m], a kind map (0 ground, 1 hill, 2 pit, 3 box), the
 the box list, the goal distractors and the procedural ground texture. Every random draw comes from
 the ``rng`` passed in (the env's ``np_random``).
 
-Margins that keep "traversable" and "obstacle" unambiguous (see :class:`~envs.config.StereoPathConfig`):
+Margins that keep "traversable" and "obstacle" unambiguous (see :class:`~stereopath.envs.config.StereoPathConfig`):
 hill/pit flanks are linear ramps at least ``obstacle_min_flank_deg`` steep (2x the UGV's climbable
 slope) and hills/pits at least ``obstacle_min_relief_m`` high/deep (5x the climbable step), while the
 ground's undulation stays below ``ground_relief_m`` (<= half the climbable step) with slopes under 1 deg.
@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from envs.config import StereoPathConfig
+from stereopath.envs.config import StereoPathConfig
 
 GROUND, HILL, PIT, BOX = 0, 1, 2, 3
 KIND_NAMES = {GROUND: "ground", HILL: "hill", PIT: "pit", BOX: "box"}

@@ -9,7 +9,7 @@ Canny / FAST / Hough features with the corner elimination; the start (ArUco mark
     scene = perceive(left, right, calibration, PerceptionConfig())
 """
 
-from perception.config import (
+from stereopath.perception.config import (
     FeatureParams,
     GoalParams,
     ImageMapParams,
@@ -19,17 +19,17 @@ from perception.config import (
     UGVSpec,
     stereo_preset,
 )
-from perception.errors import (
+from stereopath.perception.errors import (
     GoalNotFoundError,
     InsufficientDisparityError,
     MarkerNotFoundError,
     PerceptionError,
 )
-from perception.goal import GoalDetection
-from perception.grid import GridSpec
-from perception.markers import StartPose
-from perception.pipeline import detect_start, find_start_or_reason, perceive
-from perception.scene import Reliability, SceneFeatures, SceneModel
+from stereopath.perception.goal import GoalDetection
+from stereopath.perception.grid import GridSpec
+from stereopath.perception.markers import StartPose
+from stereopath.perception.pipeline import detect_start, find_start_or_reason, perceive
+from stereopath.perception.scene import Reliability, SceneFeatures, SceneModel
 
 __all__ = (
     "FeatureParams", "GoalDetection", "GoalNotFoundError", "GoalParams", "GridSpec", "ImageMapParams",

@@ -187,7 +187,7 @@ class FeatureParams:
     """Canny, FAST, HoughLinesP and endpoint merging (the paper's Section II-A a-c).
 
     Segment lengths and the merge radius derive from the UGV's dimensions (see
-    :mod:`perception.lines`); ``max_segment_length_factor`` is how many UGV lengths a segment may
+    :mod:`stereopath.perception.lines`); ``max_segment_length_factor`` is how many UGV lengths a segment may
     span before it is split.
     """
 
@@ -267,7 +267,7 @@ class PerceptionConfig:
     ``retain_freed_memory``: on the first call, ask glibc to keep freed memory mapped for the next
     call (process-wide). ``opencv_threads`` / ``blas_threads``: OpenCV's and numpy's BLAS thread
     counts while ``perceive`` runs (restored after; None leaves them alone).
-    :mod:`perception.runtime` says why and what they cost.
+    :mod:`stereopath.perception.runtime` says why and what they cost.
     """
 
     arena_size_m: float | None = 10.0

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from perception.groundplane import fit_ground_plane
+from stereopath.perception.groundplane import fit_ground_plane
 
 
 @dataclass(frozen=True)

@@ -5,7 +5,7 @@ Perception separates two kinds of failure:
 * bad *inputs* (mismatched image sizes, wrong dtype, empty images, a calibration with a
   non-positive focal length or baseline) raise :class:`ValueError` naming the problem;
 * things perception could not *find* (no marker, no goal circle, too few valid disparities) are
-  results, not crashes: :func:`perception.perceive` records them in the scene model's status, and
+  results, not crashes: :func:`stereopath.perception.perceive` records them in the scene model's status, and
   the accessors :meth:`perception.SceneModel.require_start` / ``require_goal`` /
   ``require_stereo`` raise the typed exceptions below with the recorded reason.
 """

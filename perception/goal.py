@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from perception.calibration import PixelWorldTransform
+from stereopath.perception.calibration import PixelWorldTransform
 
 
 @dataclass(frozen=True)

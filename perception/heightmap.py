@@ -6,7 +6,7 @@ triangulated (z = f B / d along its ray) and its height is accumulated into the 
 world (x, y); a cell's height is the mean of its samples. Three kinds of samples are kept apart:
 
 * ``measured`` -- textured pixels with a sub-pixel disparity;
-* ``silhouette`` -- pixels of untextured segments (:mod:`perception.textureless`), placed by their
+* ``silhouette`` -- pixels of untextured segments (:mod:`stereopath.perception.textureless`), placed by their
   scanline-interpolated disparity and given the segment's top height;
 * ``filled`` -- cells without samples within ``max_fill_radius_m`` of data, filled with the
   *background* level around them (the lower neighbours: an occluded surface lies behind its
@@ -23,8 +23,8 @@ import cv2
 import numpy as np
 from numba import njit
 
-from perception.calibration import PixelWorldTransform
-from perception.grid import GridSpec
+from stereopath.perception.calibration import PixelWorldTransform
+from stereopath.perception.grid import GridSpec
 
 
 @dataclass(frozen=True)

@@ -20,9 +20,9 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from perception.calibration import PixelWorldTransform
-from perception.grid import GridSpec
-from perception.kernels import components_with_stats, label_lookup
+from stereopath.perception.calibration import PixelWorldTransform
+from stereopath.perception.grid import GridSpec
+from stereopath.perception.kernels import components_with_stats, label_lookup
 
 
 def saturated_mask(hsv_full: np.ndarray, min_saturation: int, min_value: int, min_blob_area_px: int,

@@ -1,6 +1,6 @@
 """Marker corners by aligning the known marker image to the photograph (Lucas-Kanade alignment).
 
-:func:`refine_point_sampled` (used by :mod:`perception.markers`) predicts every image pixel from
+:func:`refine_point_sampled` (used by :mod:`stereopath.perception.markers`) predicts every image pixel from
 the template at the pixel's own centre, as a renderer or a small-fill-factor sensor samples it.
 
 At ~16 px per marker side a corner window holds a handful of pixels, and in an aliased render the

@@ -6,7 +6,7 @@ Pattern Recognition 47(6), 2014 -- OpenCV's ``ArucoDetector``: adaptive threshol
 polygons with four corners, perspective removal, bit extraction and dictionary lookup with error
 correction; corners refined to sub-pixel accuracy on the image gradient (CORNER_REFINE_SUBPIX), then -- since at
 ~16 px per side that still jitters by degrees -- re-estimated by aligning the marker's known
-pattern to the image (:mod:`perception.marker_refine`).
+pattern to the image (:mod:`stereopath.perception.marker_refine`).
 
 World pose (docs/CONVENTIONS.md): the marker plane lies ``marker_height_m`` above the ground under
 the UGV. Each corner's ray is intersected with that plane (the ground plane from stereo when there
@@ -23,8 +23,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from perception.calibration import PixelWorldTransform
-from perception.marker_refine import refine_point_sampled
+from stereopath.perception.calibration import PixelWorldTransform
+from stereopath.perception.marker_refine import refine_point_sampled
 
 
 @dataclass(frozen=True)

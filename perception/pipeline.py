@@ -1,21 +1,21 @@
-"""perceive(): from a stereo pair and its calibration to a :class:`~perception.scene.SceneModel`.
+"""perceive(): from a stereo pair and its calibration to a :class:`~stereopath.perception.scene.SceneModel`.
 
 The stages and their modules (each module cites its algorithm):
 
 1. inputs checked (``ValueError`` naming the problem), calibration parsed
-   (:mod:`perception.calibration`), the arena's grid and its image window set up;
-2. image noise (:mod:`perception.noise`) and the epipolar check of the pair, with the right image
-   re-aligned when its rows drift (:mod:`perception.epipolar`);
-3. disparity: SGBM (:mod:`perception.stereo`), one Lucas-Kanade sub-pixel step
-   (:mod:`perception.subpixel`), silhouette disparities of untextured segments
-   (:mod:`perception.textureless`);
-4. height map (:mod:`perception.heightmap`), ground plane (:mod:`perception.groundplane`),
-   traversability (:mod:`perception.traversability`);
-5. monocular, left image only: the start marker (:mod:`perception.markers`), the goal circle
-   (:mod:`perception.goal`), Canny edges (:mod:`perception.edges`), image FAST corners
-   (:mod:`perception.corners`) and the single-image occupancy mask (:mod:`perception.image_map`);
+   (:mod:`stereopath.perception.calibration`), the arena's grid and its image window set up;
+2. image noise (:mod:`stereopath.perception.noise`) and the epipolar check of the pair, with the right image
+   re-aligned when its rows drift (:mod:`stereopath.perception.epipolar`);
+3. disparity: SGBM (:mod:`stereopath.perception.stereo`), one Lucas-Kanade sub-pixel step
+   (:mod:`stereopath.perception.subpixel`), silhouette disparities of untextured segments
+   (:mod:`stereopath.perception.textureless`);
+4. height map (:mod:`stereopath.perception.heightmap`), ground plane (:mod:`stereopath.perception.groundplane`),
+   traversability (:mod:`stereopath.perception.traversability`);
+5. monocular, left image only: the start marker (:mod:`stereopath.perception.markers`), the goal circle
+   (:mod:`stereopath.perception.goal`), Canny edges (:mod:`stereopath.perception.edges`), image FAST corners
+   (:mod:`stereopath.perception.corners`) and the single-image occupancy mask (:mod:`stereopath.perception.image_map`);
 6. disparity corners, the paper's elimination, Hough segments and endpoint merging
-   (:mod:`perception.corners`, :mod:`perception.lines`), world coordinates for all features;
+   (:mod:`stereopath.perception.corners`, :mod:`stereopath.perception.lines`), world coordinates for all features;
 7. the UGV's body and the goal disc cleared from both grids; reliability flags.
 
 With ``config.parallel`` (the default) a second thread takes the epipolar check and the segments
@@ -42,25 +42,25 @@ from typing import Any
 import cv2
 import numpy as np
 
-from perception import corners as corners_mod
-from perception import epipolar, lines
-from perception.calibration import PixelWorldTransform, StereoCalibration
-from perception.config import PerceptionConfig
-from perception.edges import canny_edges, smoothed
-from perception.goal import GoalDetection, find_goal, goal_in_world
-from perception.grid import GridSpec
-from perception.groundplane import GroundPlane, fit_ground_plane
-from perception.heightmap import HeightMap, build_height_map
-from perception.image_map import GridPixels, grid_pixels, occupancy_grid, saturated_mask
-from perception.kernels import combine_disparity
-from perception.markers import MarkerDetection, StartPose, check_size, find_start, locate_marker, start_pose
-from perception.noise import noise_sigma
-from perception.runtime import blas_threads, opencv_threads, retain_freed_memory
-from perception.scene import Reliability, SceneFeatures, SceneModel
-from perception.stereo import DisparityRange, arena_roi, derive_range, sgbm_disparity
-from perception.subpixel import merge_bands, refine_band, refine_disparity, row_bands
-from perception.textureless import segment_disparity, untrusted_band
-from perception.traversability import TraversabilityMap, traversability
+from stereopath.perception import corners as corners_mod
+from stereopath.perception import epipolar, lines
+from stereopath.perception.calibration import PixelWorldTransform, StereoCalibration
+from stereopath.perception.config import PerceptionConfig
+from stereopath.perception.edges import canny_edges, smoothed
+from stereopath.perception.goal import GoalDetection, find_goal, goal_in_world
+from stereopath.perception.grid import GridSpec
+from stereopath.perception.groundplane import GroundPlane, fit_ground_plane
+from stereopath.perception.heightmap import HeightMap, build_height_map
+from stereopath.perception.image_map import GridPixels, grid_pixels, occupancy_grid, saturated_mask
+from stereopath.perception.kernels import combine_disparity
+from stereopath.perception.markers import MarkerDetection, StartPose, check_size, find_start, locate_marker, start_pose
+from stereopath.perception.noise import noise_sigma
+from stereopath.perception.runtime import blas_threads, opencv_threads, retain_freed_memory
+from stereopath.perception.scene import Reliability, SceneFeatures, SceneModel
+from stereopath.perception.stereo import DisparityRange, arena_roi, derive_range, sgbm_disparity
+from stereopath.perception.subpixel import merge_bands, refine_band, refine_disparity, row_bands
+from stereopath.perception.textureless import segment_disparity, untrusted_band
+from stereopath.perception.traversability import TraversabilityMap, traversability
 
 _EMPTY2 = np.zeros((0, 2))
 _POOL: tuple[int, ThreadPoolExecutor] | None = None

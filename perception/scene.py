@@ -12,16 +12,16 @@ from typing import Any
 
 import numpy as np
 
-from perception.calibration import PixelWorldTransform
-from perception.config import PerceptionConfig
-from perception.epipolar import EpipolarCheck
-from perception.errors import GoalNotFoundError, InsufficientDisparityError, MarkerNotFoundError
-from perception.goal import GoalDetection
-from perception.grid import GridSpec
-from perception.groundplane import GroundPlane
-from perception.markers import StartPose
-from perception.stereo import DisparityRange
-from perception.traversability import TraversabilityMap
+from stereopath.perception.calibration import PixelWorldTransform
+from stereopath.perception.config import PerceptionConfig
+from stereopath.perception.epipolar import EpipolarCheck
+from stereopath.perception.errors import GoalNotFoundError, InsufficientDisparityError, MarkerNotFoundError
+from stereopath.perception.goal import GoalDetection
+from stereopath.perception.grid import GridSpec
+from stereopath.perception.groundplane import GroundPlane
+from stereopath.perception.markers import StartPose
+from stereopath.perception.stereo import DisparityRange
+from stereopath.perception.traversability import TraversabilityMap
 
 
 @dataclass(frozen=True)
@@ -105,7 +105,7 @@ class Reliability:
 
 @dataclass(frozen=True)
 class SceneModel:
-    """Perception's result (see :func:`perception.perceive`).
+    """Perception's result (see :func:`stereopath.perception.perceive`).
 
     Height map: ``height_m`` (float32 grid, world Z, NaN unknown) with ``measured`` (textured
     stereo), ``silhouette`` (untextured segments), ``filled`` (holes filled from the background)

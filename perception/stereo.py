@@ -6,7 +6,7 @@ cost over a block, path-wise smoothness penalties P1/P2 aggregated over 3, 5 or 
 uniqueness check, and the internal left-right consistency check ``disp12MaxDiff``).
 
 This module only chooses the search range and the region of interest and calls the matcher; the
-sub-pixel refinement lives in :mod:`perception.subpixel`.
+sub-pixel refinement lives in :mod:`stereopath.perception.subpixel`.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ import cv2
 import numpy as np
 from numba import njit
 
-from perception.config import StereoParams
+from stereopath.perception.config import StereoParams
 
 _MODES = MappingProxyType({"sgbm": cv2.STEREO_SGBM_MODE_SGBM, "sgbm_3way": cv2.STEREO_SGBM_MODE_SGBM_3WAY,
                            "hh": cv2.STEREO_SGBM_MODE_HH, "hh4": cv2.STEREO_SGBM_MODE_HH4})

@@ -24,7 +24,7 @@ import cv2
 import numpy as np
 from numba import njit
 
-from perception.kernels import components_with_stats, label_lookup
+from stereopath.perception.kernels import components_with_stats, label_lookup
 
 
 @dataclass(frozen=True)

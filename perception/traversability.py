@@ -16,7 +16,7 @@ with the robot's critical value, and a cell is untraversable when any filter exc
   filter that makes the flat top of a hill and the flat floor of a pit untraversable: the UGV
   cannot get onto them, even though they are level.
 
-The critical values come from :class:`perception.config.UGVSpec`, raised to ``noise_k`` times the
+The critical values come from :class:`stereopath.perception.config.UGVSpec`, raised to ``noise_k`` times the
 map's measured noise where the sensor cannot resolve them (a height difference below the noise
 is no evidence of a step). The elevation filter finds obstacle *cores*; their flanks are then
 followed outwards through cells steeper than the climbable slope, at most as far as a climbable
@@ -25,7 +25,7 @@ ground, not one noise level up it. Core components smaller than ``min_obstacle_a
 stereo speckle and are dropped.
 
 The grid is *not* inflated by the footprint: planners inflate (planning/inflate.py); the UGV's own
-cells and the goal disc are cleared by the caller (see :func:`perception.pipeline.perceive`).
+cells and the goal disc are cleared by the caller (see :func:`stereopath.perception.pipeline.perceive`).
 """
 
 from __future__ import annotations
@@ -36,7 +36,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from perception.kernels import components_with_stats, label_lookup
+from stereopath.perception.kernels import components_with_stats, label_lookup
 
 # reason bits of TraversabilityMap.reasons
 SLOPE, STEP, ROUGH, ELEVATION, UNKNOWN = 1, 2, 4, 8, 16

@@ -5,14 +5,14 @@ Planners: "image_based" (the paper's visibility graph over corners, with grid cl
 ("ompl_prm", "ompl_rrtstar", ...) when the optional ``ompl`` package is installed.
 """
 
-from planning.astar import AStarPlanner
-from planning.image_based import ImageBasedPlanner
-from planning.inflate import inflate_occupancy
-from planning.ompl_adapter import OMPLPlanner, ompl_available
-from planning.prm import PRMPlanner
-from planning.problem import Features, GridMap, Planner, PlanProblem, PlanResult, polyline_length_m
-from planning.registry import available_planners, make_planner
-from planning.theta_star import ThetaStarPlanner
+from stereopath.planning.astar import AStarPlanner
+from stereopath.planning.image_based import ImageBasedPlanner
+from stereopath.planning.inflate import inflate_occupancy
+from stereopath.planning.ompl_adapter import OMPLPlanner, ompl_available
+from stereopath.planning.prm import PRMPlanner
+from stereopath.planning.problem import Features, GridMap, Planner, PlanProblem, PlanResult, polyline_length_m
+from stereopath.planning.registry import available_planners, make_planner
+from stereopath.planning.theta_star import ThetaStarPlanner
 
 __all__ = [
     "AStarPlanner",

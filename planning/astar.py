@@ -15,7 +15,7 @@ with the larger g first (fewer expansions, same optimal cost).
 Corner cutting: by default a diagonal move needs both orthogonal side cells free (the rule of
 the MovingAI benchmarks).  With ``allow_corner_cutting=True`` one free side cell suffices; the
 diagonal between two blocked cells is never allowed.  The footprint is handled by inflating
-the obstacles by the UGV radius (``planning.inflate``) before the search.
+the obstacles by the UGV radius (``stereopath.planning.inflate``) before the search.
 """
 
 from __future__ import annotations
@@ -26,9 +26,9 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from planning._heap import walk_parents
-from planning.grid_query import GridQuery, plan_on_grid
-from planning.problem import PlanProblem, PlanResult
+from stereopath.planning._heap import walk_parents
+from stereopath.planning.grid_query import GridQuery, plan_on_grid
+from stereopath.planning.problem import PlanProblem, PlanResult
 
 SQRT2 = math.sqrt(2.0)
 # The 8 moves (d_row, d_col); the first four are straight.

@@ -1,7 +1,7 @@
 """Plain-Python grid A* with ``heapq``: the readable reference for the compiled kernel.
 
-Reference: Hart, Nilsson & Raphael 1968 (see ``planning.astar``).  Same moves, costs, heuristic
-and corner rule as ``planning.astar.astar_grid_kernel``; no numba.  Used by the tests (equal path
+Reference: Hart, Nilsson & Raphael 1968 (see ``stereopath.planning.astar``).  Same moves, costs, heuristic
+and corner rule as ``stereopath.planning.astar.astar_grid_kernel``; no numba.  Used by the tests (equal path
 costs) and by ``benchmarks/planning_speed.py`` (speed ratio).
 """
 

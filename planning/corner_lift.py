@@ -1,4 +1,4 @@
-"""Compiled corner lifting (numba): ``planning.visibility.lift_corners`` one corner at a time.
+"""Compiled corner lifting (numba): ``stereopath.planning.visibility.lift_corners`` one corner at a time.
 
 The numpy reference moves all corners together, iteration by iteration, over (corners x
 segments) arrays.  Each corner's moves depend on that corner alone, so here every corner runs
@@ -14,7 +14,7 @@ import math
 import numpy as np
 from numba import njit
 
-from planning.visibility import extend_segments
+from stereopath.planning.visibility import extend_segments
 
 
 @njit(cache=True)
@@ -107,7 +107,7 @@ def _lift_kernel(pts, a, b, clearance, iterations):
 def lift_corners_compiled(
     corners_m: np.ndarray, segments_m: np.ndarray, clearance_m: float, iterations: int = 12
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Same contract and result as ``planning.visibility.lift_corners``."""
+    """Same contract and result as ``stereopath.planning.visibility.lift_corners``."""
     pts = np.array(corners_m, dtype=np.float64).reshape(-1, 2)
     seg = np.asarray(segments_m, dtype=np.float64).reshape(-1, 2, 2)
     if seg.shape[0] == 0 or pts.shape[0] == 0 or clearance_m <= 0.0:

@@ -13,7 +13,7 @@ import math
 import numpy as np
 from numba import njit
 
-from planning._heap import heap_new, heap_pop, heap_push, walk_parents
+from stereopath.planning._heap import heap_new, heap_pop, heap_push, walk_parents
 
 
 @njit(cache=True)

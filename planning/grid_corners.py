@@ -24,7 +24,7 @@ import cv2
 import numpy as np
 from numba import njit
 
-from planning.problem import GridMap
+from stereopath.planning.problem import GridMap
 
 
 @njit(cache=True)

@@ -12,8 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from planning.inflate import inflate_occupancy
-from planning.problem import GridMap, PlanProblem, PlanResult, failure, success
+from stereopath.planning.inflate import inflate_occupancy
+from stereopath.planning.problem import GridMap, PlanProblem, PlanResult, failure, success
 
 
 @dataclass(frozen=True)

@@ -6,19 +6,19 @@ way-points; g) the line-intersection test between trajectory lines and obstacle 
 
 Graph.  Nodes are the start, the goal and the candidate corners.  Two nodes are joined iff the
 straight segment between them intersects no obstacle edge segment (the lambda test of
-``planning.visibility``) and keeps at least the UGV's footprint radius from every edge segment
+``stereopath.planning.visibility``) and keeps at least the UGV's footprint radius from every edge segment
 (segments fattened into capsules: the UGV fits between objects).  The edge cost is its length.
 
 Search.  A* over that graph with the straight-line distance to the goal as heuristic (admissible
 and consistent, so the result is the shortest path of the graph).  The edges of a node are
 tested when the node is expanded, and only towards neighbours whose cost would improve; this
 finds the same shortest path as building the whole graph first, while testing far fewer pairs.
-The search and the per-pair lambda test run compiled (``planning.visibility_search``); the
-numpy-vectorised lambda test of ``planning.visibility`` (all pairs x all segments) is the
+The search and the per-pair lambda test run compiled (``stereopath.planning.visibility_search``); the
+numpy-vectorised lambda test of ``stereopath.planning.visibility`` (all pairs x all segments) is the
 reference the tests check the compiled search against.
 
-Corners are lifted off the obstacles first (``planning.visibility.lift_corners``, run compiled
-by ``planning.corner_lift``): perception's corners lie on obstacle outlines, and a way-point must
+Corners are lifted off the obstacles first (``stereopath.planning.visibility.lift_corners``, run compiled
+by ``stereopath.planning.corner_lift``): perception's corners lie on obstacle outlines, and a way-point must
 keep the footprint radius from the edges.
 
 Configurations.
@@ -26,14 +26,14 @@ Configurations.
   features only.  The selected map is used for nothing but rejecting a start or goal that lies
   inside an inflated obstacle; the path may cross obstacles that perception saw no edges of.
 - default ("image_based"): additionally (1) every graph edge must be free on the inflated
-  selected map (``planning.raster.segment_free``), so a returned path never crosses the inflated
-  map; (2) corner candidates read off the inflated map (``planning.grid_corners``) are added to
+  selected map (``stereopath.planning.raster.segment_free``), so a returned path never crosses the inflated
+  map; (2) corner candidates read off the inflated map (``stereopath.planning.grid_corners``) are added to
   perception's corners, so paths are still found when features are sparse or absent;
   candidates inside inflated obstacles are dropped; and (3) an edge segment counts as an obstacle
   edge only where the selected map corroborates it: at least half of its points must lie within
   ``corroboration_m`` of an occupied cell (Hough segments on ground texture, with no obstacle
   under them, would otherwise wall off free ground); and (4) the ends of those edge segments give
-  candidates too (``planning.visibility.segment_end_candidates``, lifted like the corners): a
+  candidates too (``stereopath.planning.visibility.segment_end_candidates``, lifted like the corners): a
   fattened edge segment is an obstacle of the visibility test, and where it reaches beyond what
   the map shows, neither perception's corners nor the map's give a way around its ends (seen:
   start and goal left unconnected on paper scenes 1 and 3).
@@ -48,13 +48,13 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from planning.corner_lift import lift_corners_compiled
-from planning.grid_corners import contour_corner_candidates
-from planning.grid_query import endpoint_failure
-from planning.inflate import inflate_occupancy
-from planning.problem import GridMap, PlanProblem, PlanResult, failure, success
-from planning.visibility import segment_end_candidates
-from planning.visibility_search import visibility_astar
+from stereopath.planning.corner_lift import lift_corners_compiled
+from stereopath.planning.grid_corners import contour_corner_candidates
+from stereopath.planning.grid_query import endpoint_failure
+from stereopath.planning.inflate import inflate_occupancy
+from stereopath.planning.problem import GridMap, PlanProblem, PlanResult, failure, success
+from stereopath.planning.visibility import segment_end_candidates
+from stereopath.planning.visibility_search import visibility_astar
 
 
 def corroborated_segments(segments_m: np.ndarray, grid: GridMap, tolerance_m: float,
@@ -194,7 +194,10 @@ class ImageBasedPlanner:
         return success(self.name, nodes[path], time.perf_counter() - t0, stats)
 
     def _search(self, nodes, segments, radius, grid, blocked):
-        """A* from node 0 to node 1 (compiled, ``planning.visibility_search``).  Returns (path | None, stats)."""
+        """A* from node 0 to node 1 (compiled, ``stereopath.planning.visibility_search``).
+
+        Returns (path | None, stats).
+        """
         use_grid = bool(self.uses_grid_check and grid is not None and blocked is not None)
         grid_arr = blocked if use_grid else np.zeros((1, 1), dtype=bool)
         x0, y0 = grid.origin_m if grid is not None else (0.0, 0.0)

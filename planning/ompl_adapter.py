@@ -7,7 +7,7 @@ Informed RRT* (Gammell et al. 2014).
 
 The state space is R^2 bounded by the map's extent in world metres.  A state is valid iff its
 cell is free on the inflated selected map; a motion is valid iff the straight segment is free
-(the same exact grid test as every other planner, ``planning.raster.segment_free``, installed
+(the same exact grid test as every other planner, ``stereopath.planning.raster.segment_free``, installed
 as OMPL's motion validator).  Samples come from the numpy Generator passed in (uniform in the
 bounds; valid samples by rejection), but OMPL planners stop on a wall-clock budget
 (``time_limit_s``), PRM grows its roadmap in a second thread, and OMPL keeps internal random
@@ -25,9 +25,9 @@ from typing import Any
 
 import numpy as np
 
-from planning.grid_query import prepare_grid_query
-from planning.problem import PlanProblem, PlanResult, failure, success
-from planning.raster import polyline_free, segment_free
+from stereopath.planning.grid_query import prepare_grid_query
+from stereopath.planning.problem import PlanProblem, PlanResult, failure, success
+from stereopath.planning.raster import polyline_free, segment_free
 
 OMPL_PLANNERS: dict[str, str] = {
     "ompl_prm": "PRM",

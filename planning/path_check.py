@@ -1,6 +1,6 @@
 """Independent check that a path is collision-free: dense sampling along every segment.
 
-Not used by the planners (they use the exact cell test of ``planning.raster``); this is the
+Not used by the planners (they use the exact cell test of ``stereopath.planning.raster``); this is the
 plain definition the tests and benchmarks judge them by: every point sampled along each segment,
 at most ``step_m`` apart (default a quarter cell), lies in a free cell of the inflated grid.
 """
@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from planning.problem import GridMap
+from stereopath.planning.problem import GridMap
 
 
 def dense_samples(waypoints_m: np.ndarray, step_m: float) -> np.ndarray:

@@ -10,8 +10,8 @@ path planning in high-dimensional configuration spaces", IEEE Trans. Robotics an
    (Euclidean, brute force in blocks with numpy: no k-d tree dependency); the roadmap is the
    union of these pairs, undirected.
 3. Keep an edge iff the straight segment is free on the inflated grid
-   (``planning.raster.segment_free``: every cell it touches is free).
-4. Shortest path from start to goal on the roadmap (A* on CSR, ``planning.graph_search``).
+   (``stereopath.planning.raster.segment_free``: every cell it touches is free).
+4. Shortest path from start to goal on the roadmap (A* on CSR, ``stereopath.planning.graph_search``).
 
 All randomness comes from the ``numpy.random.Generator`` handed to the planner; the same
 generator state and the same problem give the same path, bit for bit.
@@ -24,10 +24,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from planning.graph_search import astar_csr, edges_to_csr
-from planning.grid_query import prepare_grid_query
-from planning.problem import GridMap, PlanProblem, PlanResult, failure, success
-from planning.raster import segments_free
+from stereopath.planning.graph_search import astar_csr, edges_to_csr
+from stereopath.planning.grid_query import prepare_grid_query
+from stereopath.planning.problem import GridMap, PlanProblem, PlanResult, failure, success
+from stereopath.planning.raster import segments_free
 
 
 def sample_free_points(

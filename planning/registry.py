@@ -4,12 +4,12 @@ from __future__ import annotations
 
 from typing import Any
 
-from planning.astar import AStarPlanner
-from planning.image_based import ImageBasedPlanner
-from planning.ompl_adapter import OMPL_PLANNERS, OMPLPlanner, ompl_available
-from planning.prm import PRMPlanner
-from planning.problem import Planner
-from planning.theta_star import ThetaStarPlanner
+from stereopath.planning.astar import AStarPlanner
+from stereopath.planning.image_based import ImageBasedPlanner
+from stereopath.planning.ompl_adapter import OMPL_PLANNERS, OMPLPlanner, ompl_available
+from stereopath.planning.prm import PRMPlanner
+from stereopath.planning.problem import Planner
+from stereopath.planning.theta_star import ThetaStarPlanner
 
 _CORE = ("image_based", "image_based_paper", "astar", "prm", "theta_star")
 

@@ -3,9 +3,9 @@
 Reference: A. Nash, K. Daniel, S. Koenig, A. Felner, "Theta*: Any-angle path planning on grids",
 AAAI 2007.
 
-Like A* on the 8-connected grid (same moves and corner rule as ``planning.astar``), but when a
+Like A* on the 8-connected grid (same moves and corner rule as ``stereopath.planning.astar``), but when a
 neighbour s' of the expanded cell s is relaxed, Theta* first tries "path 2": if the parent of s
-sees s' (straight line of sight on the inflated grid, ``planning.raster.segment_free``), then
+sees s' (straight line of sight on the inflated grid, ``stereopath.planning.raster.segment_free``), then
 
     g(s') <- g(parent(s)) + || parent(s) - s' ||,   parent(s') <- parent(s)
 
@@ -22,11 +22,11 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from planning._heap import heap_new, heap_pop, heap_push, walk_parents
-from planning.astar import MOVES, SQRT2, diagonal_allowed
-from planning.grid_query import GridQuery, plan_on_grid
-from planning.problem import PlanProblem, PlanResult
-from planning.raster import segment_free
+from stereopath.planning._heap import heap_new, heap_pop, heap_push, walk_parents
+from stereopath.planning.astar import MOVES, SQRT2, diagonal_allowed
+from stereopath.planning.grid_query import GridQuery, plan_on_grid
+from stereopath.planning.problem import PlanProblem, PlanResult
+from stereopath.planning.raster import segment_free
 
 
 @njit(cache=True)

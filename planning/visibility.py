@@ -161,7 +161,7 @@ def lift_corners(
     far end, so a box corner moves out along the bisector), by the largest missing distance.
     Returns (lifted corners (N, 2), ok (N,) bool: clearance from the extended segments reached).
 
-    This is the numpy reference; the planner runs the compiled ``planning.corner_lift`` (same
+    This is the numpy reference; the planner runs the compiled ``stereopath.planning.corner_lift`` (same
     arithmetic per corner, the tests check the two agree bit for bit).
     """
     pts = np.array(corners_m, dtype=np.float64).reshape(-1, 2)

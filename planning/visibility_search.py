@@ -1,8 +1,8 @@
-"""Compiled A* over the implicit visibility graph of ``planning.image_based`` (numba).
+"""Compiled A* over the implicit visibility graph of ``stereopath.planning.image_based`` (numba).
 
 Reference: Hart, Nilsson & Raphael 1968 (A*); the edge test is the paper's lambda test with the
 footprint clearance, exactly as written out (and vectorised with numpy) in
-``planning.visibility`` -- the same formulas in the same order, per pair, with an early exit at
+``stereopath.planning.visibility`` -- the same formulas in the same order, per pair, with an early exit at
 the first blocking segment and a bounding-box rejection (boxes further apart than the
 clearance cannot be closer than it).  The numpy version is the reference the tests compare with.
 
@@ -17,8 +17,8 @@ import math
 import numpy as np
 from numba import njit
 
-from planning._heap import heap_new, heap_pop, heap_push, walk_parents
-from planning.raster import segment_free
+from stereopath.planning._heap import heap_new, heap_pop, heap_push, walk_parents
+from stereopath.planning.raster import segment_free
 
 _PARALLEL_EPS = 1e-12
 

@@ -121,7 +121,7 @@ def canonical_settings(difficulty: str, settings: dict[str, Any] | None) -> str:
     job), integers given for float fields become floats, pairs become lists. Unknown fields raise
     ``TypeError``, out-of-range values ``ValueError`` (both from the env's config, naming the field).
     """
-    from envs.config import preset
+    from stereopath.envs.config import preset
 
     settings = dict(settings or {})
     cfg = preset(difficulty, **settings)
@@ -602,7 +602,7 @@ def save_scene(out_dir: Path, difficulty: str, settings: str, seed: int) -> Path
     import gymnasium as gym
     import numpy as np
 
-    import envs  # noqa: F401  (registers StereoPath-v0)
+    import stereopath  # noqa: F401  (registers StereoPath-v0)
 
     kwargs = Job(seed, "", "", difficulty, settings).env_kwargs()
     with _c_stdout_silenced():  # PyBullet's connect banner

@@ -177,11 +177,11 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _build(args: argparse.Namespace, parser: argparse.ArgumentParser) -> dict[str, Any]:
-    from envs.config import DIFFICULTIES, preset
-    from planning.registry import available_planners
     from stereopath import bench
+    from stereopath.envs.config import DIFFICULTIES, preset
     from stereopath.episode import MAP_CHOICES
     from stereopath.episode_cmd import parse_overrides
+    from stereopath.planning.registry import available_planners
 
     if args.backend not in bench.BACKENDS:
         parser.error(f"--backend: {args.backend!r} is not one of {', '.join(bench.BACKENDS)}")

@@ -18,10 +18,10 @@ import cv2
 import gymnasium as gym
 import numpy as np
 
-import envs  # noqa: F401  (registers StereoPath-v0)
-from control.agent import Agent, AgentConfig, AgentStatus
-from control.metrics import cross_track_error
-from envs.cameras import PinholeCamera
+import stereopath  # noqa: F401  (registers StereoPath-v0)
+from stereopath.control.agent import Agent, AgentConfig, AgentStatus
+from stereopath.control.metrics import cross_track_error
+from stereopath.envs.cameras import PinholeCamera
 
 MAP_CHOICES = ("stereo", "image")
 

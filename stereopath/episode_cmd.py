@@ -9,8 +9,8 @@ from pathlib import Path
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
-    from envs.config import DIFFICULTIES
-    from planning.registry import available_planners
+    from stereopath.envs.config import DIFFICULTIES
+    from stereopath.planning.registry import available_planners
 
     p = subparsers.add_parser(
         "episode", help="run one headless episode and write metrics.json, overlay.png, trajectory.png",

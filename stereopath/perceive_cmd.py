@@ -92,7 +92,7 @@ def draw_overlay(left_rgb: np.ndarray, scene: Any) -> np.ndarray:
 
 
 def run(args: argparse.Namespace) -> int:
-    from perception import PerceptionConfig, UGVSpec, perceive, stereo_preset
+    from stereopath.perception import PerceptionConfig, UGVSpec, perceive, stereo_preset
 
     try:
         left = _read_rgb(args.left)

@@ -13,8 +13,8 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-import envs  # noqa: F401
-from control.agent import Agent, AgentConfig
+import stereopath  # noqa: F401  (registers StereoPath-v0)
+from stereopath.control.agent import Agent, AgentConfig
 from stereopath.episode import run_episode
 
 SEEDS = tuple(range(20))
@@ -31,7 +31,7 @@ def _episode(job: tuple[str, str, int, bool]) -> dict:
     metrics["_loc_err"] = np.linalg.norm(est_xy - true_xy, axis=1).tolist()
     metrics["_yaw_err"] = np.angle(np.exp(1j * (np.array(rec.est_yaw) - np.array(rec.true_yaw)))).tolist()
     if rec.agent.trajectory is not None and len(true_xy):
-        from control.metrics import cross_track_error
+        from stereopath.control.metrics import cross_track_error
 
         metrics["_cte"] = cross_track_error(rec.agent.trajectory.pos_m, true_xy).tolist()
     else:

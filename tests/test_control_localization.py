@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from control.localization import LocalizationConfig, PoseEKF, wrap_angle
-from control.unicycle_sim import SimNoise, UnicycleSim
+from stereopath.control.localization import LocalizationConfig, PoseEKF, wrap_angle
+from stereopath.control.unicycle_sim import SimNoise, UnicycleSim
 
 DT = 0.05  # [s] control / odometry period (envs' control_hz = 20)
 CHI2_3DOF_99 = 11.34

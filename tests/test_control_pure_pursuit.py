@@ -8,12 +8,12 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from control.limits import MotionLimits
-from control.localization import PoseEKF
-from control.metrics import cross_track_error
-from control.pure_pursuit import PurePursuitConfig, RegulatedPurePursuit, TrackingCommand
-from control.smoothing import Trajectory, smooth_path
-from control.unicycle_sim import SimNoise, UnicycleSim
+from stereopath.control.limits import MotionLimits
+from stereopath.control.localization import PoseEKF
+from stereopath.control.metrics import cross_track_error
+from stereopath.control.pure_pursuit import PurePursuitConfig, RegulatedPurePursuit, TrackingCommand
+from stereopath.control.smoothing import Trajectory, smooth_path
+from stereopath.control.unicycle_sim import SimNoise, UnicycleSim
 
 DT = 0.05  # [s] envs' control_hz = 20
 LIM = MotionLimits()

@@ -12,11 +12,11 @@ import ruckig
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from control import smoothing
-from control.limits import MotionLimits
-from control.metrics import cross_track_error
-from control.simplify import simplify_polyline
-from control.smoothing import grid_occupancy, smooth_path
+from stereopath.control import smoothing
+from stereopath.control.limits import MotionLimits
+from stereopath.control.metrics import cross_track_error
+from stereopath.control.simplify import simplify_polyline
+from stereopath.control.smoothing import grid_occupancy, smooth_path
 
 LIM = MotionLimits()
 TOL = 1.01  # limits must hold within 1 %

@@ -13,9 +13,9 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-import envs
-from envs.config import DIFFICULTIES, StereoPathConfig, preset
-from envs.terrain import BOX, GROUND, HILL, PIT
+import stereopath.envs as envs
+from stereopath.envs.config import DIFFICULTIES, StereoPathConfig, preset
+from stereopath.envs.terrain import BOX, GROUND, HILL, PIT
 
 ROOT = Path(__file__).resolve().parents[1]
 SMALL = dict(image_width_px=320, image_height_px=320, tracking_roi_px=128)
@@ -186,7 +186,7 @@ def test_action_validation_and_saturation():
 def test_generated_scenes_meet_the_straight_line_statistics_and_margins():
     """Default difficulty: the straight start-goal line crosses an obstacle in >= 80% of seeds and a
     hill or pit in >= 50%; every scene is feasible and obstacle flanks/heights keep their margins."""
-    from envs.terrain import connected, generate
+    from stereopath.envs.terrain import connected, generate
 
     cfg = preset("default")
     n, any_obst, relief = 100, 0, 0
@@ -318,7 +318,7 @@ def test_goal_circle_and_marker_sizes_at_the_default_altitude():
     marker_cell_px = ugv["marker_side_m"] / 6 * cal["fx"] / (depth_m - ugv["marker_height_m"])
     assert marker_cell_px >= 2.5
     # the whole arena is in view of both cameras
-    from envs.cameras import PinholeCamera
+    from stereopath.envs.cameras import PinholeCamera
 
     half = ugv["arena_size_m"] / 2
     corners = np.array([[x, y, 0.0] for x in (-half, half) for y in (-half, half)])

@@ -11,7 +11,7 @@ import cv2
 import numpy as np
 import pytest
 
-from perception import (
+from stereopath.perception import (
     GoalNotFoundError,
     InsufficientDisparityError,
     MarkerNotFoundError,
@@ -20,19 +20,19 @@ from perception import (
     UGVSpec,
     perceive,
 )
-from perception.calibration import PixelWorldTransform, StereoCalibration
-from perception.corners import eliminate
-from perception.grid import GridSpec
-from perception.groundplane import fit_ground_plane
-from perception.image_map import grid_pixels, occupancy_grid
-from perception.kernels import components_with_stats
-from perception.lines import hough_segments, merge_endpoints
-from perception.marker_refine import _bilinear
-from perception.markers import detect_markers, make_detector, start_pose
-from perception.noise import noise_sigma
-from perception.subpixel import refine_disparity
-from perception.textureless import _smooth_rows
-from perception.traversability import traversability
+from stereopath.perception.calibration import PixelWorldTransform, StereoCalibration
+from stereopath.perception.corners import eliminate
+from stereopath.perception.grid import GridSpec
+from stereopath.perception.groundplane import fit_ground_plane
+from stereopath.perception.image_map import grid_pixels, occupancy_grid
+from stereopath.perception.kernels import components_with_stats
+from stereopath.perception.lines import hough_segments, merge_endpoints
+from stereopath.perception.marker_refine import _bilinear
+from stereopath.perception.markers import detect_markers, make_detector, start_pose
+from stereopath.perception.noise import noise_sigma
+from stereopath.perception.subpixel import refine_disparity
+from stereopath.perception.textureless import _smooth_rows
+from stereopath.perception.traversability import traversability
 
 ROOT = Path(__file__).resolve().parents[1]
 ARUCO_DIR = ROOT.parent / "shared" / "external" / "aruco"
@@ -379,7 +379,7 @@ def test_cli_on_an_ordinary_pair_writes_everything_and_says_what_is_missing(tmp_
 
 def test_compiled_lk_kernels_match_opencv() -> None:
     """The fused sub-pixel kernels compute what OpenCV's remap / Sobel / boxFilter compute."""
-    from perception.subpixel import _box_sum, _lk_terms
+    from stereopath.perception.subpixel import _box_sum, _lk_terms
     rng = np.random.default_rng(3)
     lf = cv2.GaussianBlur(rng.uniform(0, 255, (60, 80)).astype(np.float32), (0, 0), 1.5)
     rf = cv2.GaussianBlur(rng.uniform(0, 255, (60, 100)).astype(np.float32), (0, 0), 1.5)
@@ -402,7 +402,7 @@ def test_compiled_lk_kernels_match_opencv() -> None:
 
 def test_compiled_splat_matches_numpy_reference() -> None:
     """The fused height-map splat puts the same samples in the same cells as the numpy steps."""
-    from perception.heightmap import _splat, _splat_disparity, pixel_world_points
+    from stereopath.perception.heightmap import _splat, _splat_disparity, pixel_world_points
     cal = {"fx": 400.0, "fy": 400.0, "cx": 200.0, "cy": 150.0, "baseline_m": 0.3, "camera_height_m": 6.0}
     transform = PixelWorldTransform.from_calibration(StereoCalibration.from_dict(cal), 6.0)
     grid = GridSpec.covering(-3.0, 3.0, -2.0, 2.0, 0.0625)

@@ -22,9 +22,9 @@ import pytest
 
 gym = pytest.importorskip("gymnasium")
 envs = pytest.importorskip("envs")
-pytest.importorskip("envs.stereo_path_env")
+pytest.importorskip("stereopath.envs.stereo_path_env")
 
-from perception import PerceptionConfig, perceive  # noqa: E402
+from stereopath.perception import PerceptionConfig, perceive  # noqa: E402
 
 N_SEEDS = 100  # start / goal detection
 N_FULL = 24  # height map, traversability, single-image map

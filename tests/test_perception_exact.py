@@ -19,9 +19,9 @@ import pytest
 gym = pytest.importorskip("gymnasium")
 pytest.importorskip("envs")
 
-from perception import PerceptionConfig, perceive  # noqa: E402
-from perception.runtime import blas_threads, blas_threads_info, opencv_threads, retain_freed_memory  # noqa: E402
-from perception.subpixel import refine_disparity  # noqa: E402
+from stereopath.perception import PerceptionConfig, perceive  # noqa: E402
+from stereopath.perception.runtime import blas_threads, blas_threads_info, opencv_threads, retain_freed_memory  # noqa: E402
+from stereopath.perception.subpixel import refine_disparity  # noqa: E402
 
 
 def _differences(a: object, b: object, path: str = "scene") -> list[str]:
@@ -119,7 +119,7 @@ def test_opencv_thread_count_is_restored_and_shared_by_concurrent_calls(pairs: d
 
 
 def test_blas_thread_count_is_restored() -> None:
-    from perception import runtime
+    from stereopath.perception import runtime
 
     info = blas_threads_info()
     if runtime._blas is None:
@@ -175,7 +175,7 @@ def test_a_late_second_thread_changes_nothing(pairs: dict, monkeypatch: pytest.M
     parts queued behind it could start before the HSV image they read existed.)"""
     import time
 
-    import perception.pipeline as pipeline
+    import stereopath.perception.pipeline as pipeline
 
     left, right, cal, cfg = pairs["plain"]
     ref = perceive(left, right, cal, dataclasses.replace(cfg, parallel=False))

@@ -8,10 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from planning import GridMap, PlanProblem, make_planner
-from planning.astar import astar_grid_kernel
-from planning.astar_reference import astar_grid_reference
-from planning.problem import polyline_length_m
+from stereopath.planning import GridMap, PlanProblem, make_planner
+from stereopath.planning.astar import astar_grid_kernel
+from stereopath.planning.astar_reference import astar_grid_reference
+from stereopath.planning.problem import polyline_length_m
 
 MOVINGAI = Path(__file__).resolve().parents[1].parent / "shared" / "external" / "movingai"
 

@@ -8,10 +8,10 @@ import math
 import numpy as np
 import pytest
 
-from planning import Features, GridMap, PlanProblem, make_planner
-from planning.inflate import inflate_occupancy
-from planning.path_check import dense_samples, path_is_collision_free
-from planning.visibility import (
+from stereopath.planning import Features, GridMap, PlanProblem, make_planner
+from stereopath.planning.inflate import inflate_occupancy
+from stereopath.planning.path_check import dense_samples, path_is_collision_free
+from stereopath.planning.visibility import (
     edges_clear_of_segments,
     lambda_parameters,
     lift_corners,
@@ -180,7 +180,7 @@ def test_image_based_needs_candidates() -> None:
 
 
 def test_compiled_edge_test_equals_numpy_lambda_test() -> None:
-    from planning.visibility_search import edge_clear
+    from stereopath.planning.visibility_search import edge_clear
 
     rng = np.random.default_rng(21)
     segs = rng.uniform(0, 10, (40, 2, 2))
@@ -196,7 +196,7 @@ def test_compiled_edge_test_equals_numpy_lambda_test() -> None:
 
 
 def test_compiled_lift_equals_numpy_lift_bit_for_bit() -> None:
-    from planning.corner_lift import lift_corners_compiled
+    from stereopath.planning.corner_lift import lift_corners_compiled
 
     rng = np.random.default_rng(31)
     box = np.array([[1.0, 1.0], [2.0, 1.0], [2.0, 2.0], [1.0, 2.0]])
@@ -222,8 +222,8 @@ def test_compiled_lift_equals_numpy_lift_bit_for_bit() -> None:
 
 def test_compiled_pipeline_plans_exactly_like_the_reference_pipeline(monkeypatch: pytest.MonkeyPatch) -> None:
     """The compiled inflation and lift change no plan: same waypoints, reasons and stats, bit for bit."""
-    import planning.image_based as ib
-    from planning.inflate import inflate_occupancy_rectangles
+    import stereopath.planning.image_based as ib
+    from stereopath.planning.inflate import inflate_occupancy_rectangles
 
     rng = np.random.default_rng(5)
     problems = []
@@ -261,7 +261,7 @@ def test_compiled_pipeline_plans_exactly_like_the_reference_pipeline(monkeypatch
 
 
 def test_grid_corner_candidates_sit_diagonally_outside_the_corners_of_a_box() -> None:
-    from planning.grid_corners import contour_corner_candidates
+    from stereopath.planning.grid_corners import contour_corner_candidates
 
     occ = np.zeros((40, 50), dtype=bool)
     occ[10:25, 20:32] = True
@@ -284,7 +284,7 @@ def test_default_config_ignores_segments_the_map_does_not_corroborate() -> None:
     corners = np.array([[2.0, 3.8], [2.0, 0.2]])
     feats = Features(corners, np.concatenate([wall, box_edge]))
     problem = PlanProblem(grid, None, (1.0, 2.0), (3.0, 2.0), 0.2, features=feats)
-    from planning.image_based import corroborated_segments
+    from stereopath.planning.image_based import corroborated_segments
 
     keep = corroborated_segments(feats.segments_m, grid, 0.15, True)
     assert keep.tolist() == [False, True]
@@ -297,7 +297,7 @@ def test_default_config_ignores_segments_the_map_does_not_corroborate() -> None:
 def test_segment_ends_give_a_way_around_an_edge_longer_than_the_map_shows() -> None:
     """A wall the map shows from y = 1 to 3 m, its Hough edge from 0.6 to 3.4 m: the map's corners sit
     inside the edge's reach, so only candidates around the edge's ends lead past it."""
-    from planning.visibility import segment_end_candidates
+    from stereopath.planning.visibility import segment_end_candidates
 
     occ = np.zeros((81, 81), dtype=bool)
     occ[20:61, 40] = True  # x = 2.0 m, y = 1.0 .. 3.0 m

@@ -9,11 +9,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-import planning.ompl_adapter as ompl_adapter
-from planning import Features, GridMap, Planner, PlanProblem, PlanResult, available_planners, make_planner
-from planning.inflate import disk_element, inflate_occupancy, inflate_occupancy_rectangles
-from planning.path_check import dense_samples
-from planning.raster import segment_free
+import stereopath.planning.ompl_adapter as ompl_adapter
+from stereopath.planning import Features, GridMap, Planner, PlanProblem, PlanResult, available_planners, make_planner
+from stereopath.planning.inflate import disk_element, inflate_occupancy, inflate_occupancy_rectangles
+from stereopath.planning.path_check import dense_samples
+from stereopath.planning.raster import segment_free
 
 
 def test_grid_conventions_round_trip() -> None:

@@ -9,10 +9,10 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from planning import Features, GridMap, PlanProblem, available_planners, make_planner, ompl_available
-from planning.inflate import inflate_occupancy
-from planning.path_check import path_is_collision_free
-from planning.problem import polyline_length_m
+from stereopath.planning import Features, GridMap, PlanProblem, available_planners, make_planner, ompl_available
+from stereopath.planning.inflate import inflate_occupancy
+from stereopath.planning.path_check import path_is_collision_free
+from stereopath.planning.problem import polyline_length_m
 
 CORE = ("astar", "theta_star", "prm", "image_based")
 
@@ -130,7 +130,7 @@ def test_every_core_planner_is_collision_free_and_consistent(p: dict) -> None:
 @given(map_params)
 def test_image_based_paper_on_exact_features_keeps_clearance(p: dict) -> None:
     """Paper-faithful: edges never cross a feature segment and keep the footprint radius from it."""
-    from planning.visibility import segment_distance
+    from stereopath.planning.visibility import segment_distance
 
     problem = build_problem({**p, "with_features": True})
     result = make_planner("image_based_paper").plan(problem)
