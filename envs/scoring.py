@@ -5,9 +5,14 @@ classified against the kind map: a *pit* or *hill* collision is counted once per
 (the step the footprint starts to overlap that kind after not overlapping it), a *box* collision once
 per distinct contact (PyBullet contact points between the UGV and one box, rising edge).
 
+``reached_goal`` says the UGV entered the goal disc; ``success`` is stricter, as in BARN, where a
+collision is a failure: the goal reached with no pit, hill or box collision on the way. A collision
+does not end the episode (its count is measured), it only makes success impossible.
+
 ``barn_score`` follows the BARN challenge metric (Perille et al., "Benchmarking Metric Ground
 Navigation", SSRR 2020): success * T_opt / clip(T, 2 T_opt, 8 T_opt), with T_opt the optimal route
-length on the truth divided by the UGV's maximum speed.
+length on the truth divided by the UGV's maximum speed (0 for a run that reached the goal after a
+collision).
 """
 
 from __future__ import annotations
@@ -55,7 +60,8 @@ def geodesic_length_m(free: np.ndarray, cell_size_m: float, start_rc: tuple[int,
 
 @dataclass
 class Score:
-    success: bool = False
+    success: bool = False  # goal reached with no collision (BARN's success)
+    reached_goal: bool = False  # goal reached, collisions or not
     time_s: float = 0.0
     path_length_m: float = 0.0
     collisions: dict[str, int] = field(default_factory=lambda: {"pit": 0, "hill": 0, "box": 0})
@@ -65,7 +71,7 @@ class Score:
 
     def as_dict(self) -> dict:
         return {
-            "success": bool(self.success), "time_s": float(self.time_s),
+            "success": bool(self.success), "reached_goal": bool(self.reached_goal), "time_s": float(self.time_s),
             "path_length_m": float(self.path_length_m), "collisions": dict(self.collisions),
             "optimal_length_m": float(self.optimal_length_m), "barn_score": float(self.barn_score),
             "termination": self.termination,
@@ -121,10 +127,18 @@ class Scorer:
     def centre_kind(self, x_m: float, y_m: float) -> int:
         return int(self.terrain.kind_at(np.array([[x_m, y_m]]))[0])
 
-    def finish(self, success: bool, reason: str | None) -> None:
+    @property
+    def collided(self) -> bool:
+        """Any pit, hill or box collision so far this episode."""
+        return any(v > 0 for v in self.score.collisions.values())
+
+    def finish(self, reached_goal: bool, reason: str | None) -> None:
+        """End the episode: success = ``reached_goal`` and no collision; the BARN score of it."""
         s = self.score
-        s.success = success
+        s.reached_goal = bool(reached_goal)
+        s.success = s.reached_goal and not self.collided
         s.termination = reason
+        success = s.success
         t_opt = s.optimal_length_m / self.max_speed_mps
         if success and math.isfinite(t_opt) and t_opt > 0:
             s.barn_score = t_opt / float(np.clip(s.time_s, 2 * t_opt, 8 * t_opt))

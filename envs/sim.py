@@ -65,22 +65,42 @@ def _c_stdout_discarded() -> Iterator[None]:
         os.close(saved)
 
 
+def _connect() -> bullet_client.BulletClient:
+    """A new DIRECT (headless) PyBullet client, its connect banner kept off stdout."""
+    with _c_stdout_discarded():
+        return bullet_client.BulletClient(connection_mode=pybullet.DIRECT)
+
+
 class Sim:
-    """One physics world, one client. ``close()`` is idempotent."""
+    """One physics world, one client at a time (a new one per episode). ``close()`` is idempotent."""
 
     def __init__(self, physics_hz: int) -> None:
-        with _c_stdout_discarded():
-            self.client = bullet_client.BulletClient(connection_mode=pybullet.DIRECT)
+        self.client = _connect()
+        self._built = False  # a world was built on this client (the next reset_world reconnects)
         self.physics_hz = physics_hz
         self._tmp = Path(tempfile.mkdtemp(prefix="stereopath_"))
         self._bodies: dict[str, int] = {}
         self._joints: dict[str, int] = {}
         self._closed = False
-        self._marker_png: Path | None = None
+        self._marker_rgb: np.ndarray | None = None
         self._marker_id: int | None = None
 
     # --- world building ------------------------------------------------------------------------
     def reset_world(self) -> None:
+        """An empty world: a new physics client for every episode after the first.
+
+        PyBullet's renderer keeps every texture it loaded for the life of the client, keyed by file
+        name, and ``resetSimulation`` does not clear it: reloading a rewritten ``ground.png`` gave
+        the first episode's pixels again (``reset(seed)`` depended on the history), and a new name per
+        episode grew the cache by ~0.4 MB per reset. A fresh client per episode (~10 ms) starts with
+        an empty cache and frees the previous one: nothing of an episode survives into the next.
+        """
+        if self._closed:
+            raise RuntimeError("the simulation is closed")
+        if self._built:
+            self.client.disconnect()
+            self.client = _connect()
+        self._built = True
         c = self.client
         c.resetSimulation()
         c.setGravity(0, 0, -9.81)
@@ -113,12 +133,9 @@ class Sim:
         size_x, size_y = (cols - 1) * cell, (rows - 1) * cell
         center = (terrain.origin_m[0] + size_x / 2, terrain.origin_m[1] + size_y / 2, zmid)
         body = c.createMultiBody(0, shape, basePosition=center)
-        tex_path = self._tmp / "ground.png"
         # the heightfield maps the texture rotated by 180 deg (row 0 south, column 0 east); rotate it so
         # that texture row 0 lies north (+y, the image top) and column 0 west, as the drone sees it
-        cv2.imwrite(str(tex_path), cv2.cvtColor(np.ascontiguousarray(terrain.texture_rgb[::-1, ::-1]),
-                                                cv2.COLOR_RGB2BGR), [cv2.IMWRITE_PNG_COMPRESSION, 1])
-        tex = c.loadTexture(str(tex_path))
+        tex = self._load_texture("ground.png", terrain.texture_rgb[::-1, ::-1])
         c.changeVisualShape(body, -1, textureUniqueId=tex, rgbaColor=[1, 1, 1, 1])
         c.changeDynamics(body, -1, lateralFriction=1.0)
         self._bodies["terrain"] = body
@@ -146,8 +163,22 @@ class Sim:
         pos = np.asarray(position_m, float) + np.array([0, 0, 0.6])
         self._bodies["drone"] = c.createMultiBody(0, -1, vis, basePosition=pos.tolist())
 
-    def _marker_texture(self, marker_id: int) -> Path:
-        if self._marker_png is None or self._marker_id != marker_id:
+    def _load_texture(self, name: str, rgb: np.ndarray) -> int:
+        """Load ``rgb`` ((H, W, 3) uint8) as a texture of this client; no file is left behind.
+
+        The file exists only between its write and ``loadTexture`` (PyBullet keeps the pixels), so a
+        killed process leaves at most one texture file in its ``stereopath_*`` directory.
+        """
+        rgb = np.ascontiguousarray(rgb, dtype=np.uint8)
+        path = self._tmp / name
+        cv2.imwrite(str(path), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_PNG_COMPRESSION, 1])
+        try:
+            return self.client.loadTexture(str(path))
+        finally:
+            path.unlink(missing_ok=True)
+
+    def _marker_texture(self, marker_id: int) -> np.ndarray:
+        if self._marker_rgb is None or self._marker_id != marker_id:
             px_per_cell = 16
             side = 6 * px_per_cell  # 4x4 bits + 1-cell black border on each side
             dictionary = cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_4X4_50)
@@ -158,10 +189,8 @@ class Sim:
             img[o:o + side, o:o + side] = marker
             # the quad's v axis runs along the UGV's +y and texture row 0 is sampled at v = 1, so the
             # marker reads upright from above when the UGV's yaw is 0
-            path = self._tmp / f"marker_{marker_id}.png"
-            cv2.imwrite(str(path), img)
-            self._marker_png, self._marker_id = path, marker_id
-        return self._marker_png
+            self._marker_rgb, self._marker_id = np.repeat(img[:, :, None], 3, axis=2), marker_id
+        return self._marker_rgb
 
     def load_ugv(self, xy_m: tuple[float, float], yaw_rad: float, ground_z_m: float, marker_id: int) -> None:
         c = self.client
@@ -182,7 +211,7 @@ class Sim:
             c.changeDynamics(ugv, self._joints[wheel], lateralFriction=1.0, rollingFriction=0.0)
         c.changeDynamics(ugv, self._joints["link:caster"], lateralFriction=0.0, rollingFriction=0.0,
                          spinningFriction=0.0)
-        tex = c.loadTexture(str(self._marker_texture(marker_id)))
+        tex = self._load_texture("marker.png", self._marker_texture(marker_id))
         c.changeVisualShape(ugv, self._joints["link:marker_top"], textureUniqueId=tex, rgbaColor=[1, 1, 1, 1])
 
     # --- named getters and actuators -----------------------------------------------------------

@@ -60,17 +60,28 @@ class StereoPathEnv(gym.Env):
     **Reward**: ``reward_progress`` (decrease of the true distance to the goal times
     ``reward_progress_per_m``) ``+ reward_collision`` (minus ``reward_collision_penalty`` per new pit,
     hill or box collision) ``+ reward_time`` (minus ``reward_time_penalty_per_s`` per second)
-    ``+ reward_success`` (``reward_success_bonus`` on reaching the goal); each part in ``info``.
+    ``+ reward_success`` (``reward_success_bonus`` on reaching the goal, after collisions too: they
+    already paid their penalty); each part in ``info``.
 
     **Termination**: goal reached (UGV centre within ``goal_radius_m`` of the goal centre); trapped in
     a pit (centre over a pit and sunk 10 cm); tipped over (roll or pitch above 60 deg); left the arena.
-    ``info["termination"]`` names it. Truncation: ``max_episode_steps`` (1200 = 60 s at 20 Hz) by
-    Gymnasium's ``TimeLimit``.
+    ``info["termination"]`` names it. A pit, hill or box collision does not end the episode.
+    Truncation: ``max_episode_steps`` (1200 = 60 s at 20 Hz) by Gymnasium's ``TimeLimit``. A ``step``
+    after termination or truncation (or before the first ``reset``) raises
+    ``gymnasium.error.ResetNeeded``: the env refuses a step after it terminated, and the
+    :class:`EpisodeGuard` that the registration wraps around the ``TimeLimit`` one after truncation.
 
-    **Score**: ``info["score"]`` at every step, cumulative: ``success``, ``time_s``, ``path_length_m``,
-    ``collisions`` {pit, hill, box} (distinct entries / contacts), ``optimal_length_m`` (shortest
-    feasible route for the footprint on the truth, to the goal disc: the any-angle route to its centre
-    minus its radius), ``barn_score``.
+    **Score**: ``info["score"]`` at every step, cumulative: ``success`` (the goal reached with no pit,
+    hill or box collision, as BARN counts a collision as a failure), ``reached_goal`` (the goal
+    reached, collisions or not), ``time_s``, ``path_length_m``, ``collisions`` {pit, hill, box}
+    (distinct entries / contacts), ``optimal_length_m`` (shortest feasible route for the footprint on
+    the truth, to the goal disc: the any-angle route to its centre minus its radius), ``barn_score``
+    (0 unless ``success``), ``termination``.
+
+    **Determinism**: ``reset(seed=s)`` gives the same observation, info and (for the same actions)
+    step stream whatever the env did before: every episode runs on a new PyBullet client
+    (:meth:`Sim.reset_world <stereopath.envs.sim.Sim.reset_world>`), so no texture, body or cache
+    of an earlier episode survives.
 
     **Reset options**: ``{"ugv_pose": (x, y, yaw)}`` puts the UGV there instead of the generated start
     (scripted scenarios and tests; the generator's feasibility guarantee then no longer applies).
@@ -82,6 +93,11 @@ class StereoPathEnv(gym.Env):
     Version history:
 
     - v0: initial release.
+    - v0 (unreleased, same id): ``success`` requires no collision and ``reached_goal`` is the old
+      meaning; ``barn_score`` is 0 after a collision; the success bonus still pays on reaching the
+      goal. ``step`` after the end of an episode raises ``ResetNeeded`` (it used to keep stepping and
+      pay the bonus again). ``reset(seed)`` no longer depends on earlier episodes (the ground texture
+      of the first episode was shown in every later one).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 20}
@@ -125,19 +141,24 @@ class StereoPathEnv(gym.Env):
         super().reset(seed=seed)
         if self._sim is None:
             raise RuntimeError("the env is closed")
+        # until this reset completes, step() raises ResetNeeded (a reset that raised left no episode)
+        self._terrain = None
         cfg, rng, sim = self.config, self.np_random, self._sim
-        terrain = generate(cfg, rng, UGV_FOOTPRINT_RADIUS_M)
+        user_pose = None
         if options:
             unknown = set(options) - {"ugv_pose"}
             if unknown:
                 raise ValueError(f"unknown reset option(s) {sorted(unknown)}; allowed: ['ugv_pose']")
             if "ugv_pose" in options:
-                pose = np.asarray(options["ugv_pose"], dtype=float)
+                user_pose = np.asarray(options["ugv_pose"], dtype=float)
                 half = cfg.arena_size_m / 2.0
-                if pose.shape != (3,) or not np.all(np.isfinite(pose)) or np.any(np.abs(pose[:2]) > half - 0.3):
+                if (user_pose.shape != (3,) or not np.all(np.isfinite(user_pose))
+                        or np.any(np.abs(user_pose[:2]) > half - 0.3)):
                     raise ValueError(f"options['ugv_pose'] must be finite (x, y, yaw) with |x|, |y| <= {half - 0.3} m")
-                terrain.start_xy_m = (float(pose[0]), float(pose[1]))
-                terrain.start_yaw_rad = float(pose[2])
+        terrain = generate(cfg, rng, UGV_FOOTPRINT_RADIUS_M)
+        if user_pose is not None:
+            terrain.start_xy_m = (float(user_pose[0]), float(user_pose[1]))
+            terrain.start_yaw_rad = float(user_pose[2])
         self._terrain = terrain
         sim.reset_world()
         sim.load_terrain(terrain)
@@ -184,7 +205,10 @@ class StereoPathEnv(gym.Env):
         if self._sim is None:
             raise RuntimeError("the env is closed")
         if self._terrain is None:
-            raise RuntimeError("call reset() before step()")
+            raise gym.error.ResetNeeded("call reset() before step()")
+        if self._done:
+            raise gym.error.ResetNeeded(
+                f"the episode has terminated ({self._scorer.score.termination}); call reset() before step()")
         a = np.asarray(action, dtype=np.float64)
         if a.shape != (2,):
             raise ValueError(f"action must have shape (2,) = (v [m/s], omega [rad/s]); got shape {a.shape}")
@@ -225,11 +249,13 @@ class StereoPathEnv(gym.Env):
         r_collision = -cfg.reward_collision_penalty * float(sum(new.values()))
         r_time = -cfg.reward_time_penalty_per_s * cfg.control_dt_s
         reason = self._termination(pose, dist)
-        success = reason == "goal_reached"
-        r_success = cfg.reward_success_bonus if success else 0.0
+        reached_goal = reason == "goal_reached"
+        # the bonus pays on reaching the goal; collisions on the way already paid their penalty
+        r_success = cfg.reward_success_bonus if reached_goal else 0.0
         terminated = reason is not None
         if terminated:
-            self._scorer.finish(success, reason)
+            self._scorer.finish(reached_goal, reason)
+            self._done = True
         reward = float(r_progress + r_collision + r_time + r_success)
         info = {
             "reward_progress": float(r_progress), "reward_collision": float(r_collision),
@@ -390,4 +416,32 @@ class StereoPathEnv(gym.Env):
         return obs
 
 
-__all__ = ["BASE_HEIGHT_M", "StereoPathEnv", "UGV_FOOTPRINT_RADIUS_M"]
+class EpisodeGuard(gym.Wrapper, gym.utils.RecordConstructorArgs):
+    """``step`` after ``terminated`` or ``truncated`` raises ``gymnasium.error.ResetNeeded``.
+
+    The env itself refuses a step after it terminated; truncation is decided outside it, by
+    Gymnasium's ``TimeLimit`` (whose length ``gym.make(..., max_episode_steps=N)`` may change), so
+    this wrapper, which ``StereoPath-v0``'s registration puts outside the ``TimeLimit``, watches
+    both flags.
+    """
+
+    def __init__(self, env: gym.Env) -> None:
+        gym.utils.RecordConstructorArgs.__init__(self)
+        gym.Wrapper.__init__(self, env)
+        self._ended = False
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[Any, dict]:
+        self._ended = True  # a reset that raises leaves no episode to step
+        out = self.env.reset(seed=seed, options=options)
+        self._ended = False
+        return out
+
+    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict]:
+        if self._ended:
+            raise gym.error.ResetNeeded("the episode has ended (terminated or truncated); call reset() before step()")
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        self._ended = bool(terminated or truncated)
+        return obs, reward, terminated, truncated, info
+
+
+__all__ = ["BASE_HEIGHT_M", "EpisodeGuard", "StereoPathEnv", "UGV_FOOTPRINT_RADIUS_M"]

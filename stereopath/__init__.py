@@ -25,9 +25,13 @@ MAX_EPISODE_STEPS = 1200  # 60 s at the default 20 Hz control rate
 def register() -> None:
     """Register ``StereoPath-v0`` with Gymnasium; calling it again is harmless."""
     import gymnasium as gym
+    from gymnasium.envs.registration import WrapperSpec
 
     if ENV_ID not in gym.registry:
-        gym.register(id=ENV_ID, entry_point=ENTRY_POINT, max_episode_steps=MAX_EPISODE_STEPS)
+        # outside the TimeLimit: a step after termination or truncation raises ResetNeeded
+        guard = WrapperSpec("EpisodeGuard", "stereopath.envs.stereo_path_env:EpisodeGuard", {})
+        gym.register(id=ENV_ID, entry_point=ENTRY_POINT, max_episode_steps=MAX_EPISODE_STEPS,
+                     additional_wrappers=(guard,))
 
 
 register()

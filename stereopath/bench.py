@@ -219,6 +219,12 @@ class CsvAppender:
             return
         header = next(csv.reader(io.StringIO(data.split(b"\n", 1)[0].decode())))
         if tuple(header) != self.fields:
+            missing = [f for f in self.fields if f not in header]
+            if "reached_goal" in missing:
+                raise ValueError(
+                    f"{self.path} was written by an older StereoPath whose 'success' ignored collisions "
+                    "(it has no 'reached_goal' column); its rows cannot be resumed or mixed with new ones: "
+                    "use another --out directory (or move the old CSV away)")
             raise ValueError(
                 f"{self.path} has the columns {header}, not this version's {list(self.fields)}; "
                 "use another --out directory (or move the old CSV away)")
@@ -286,7 +292,7 @@ def failed_row(job: Job, message: str) -> dict[str, Any]:
     short = message.split(" [at ", 1)[0]
     if len(short) > 300:
         short = short[:297] + "..."
-    return {"success": False, "reason": f"error: {short}", "error": message, "steps": 0}
+    return {"success": False, "reached_goal": False, "reason": f"error: {short}", "error": message, "steps": 0}
 
 
 def _as_xy(a: Any) -> Any:

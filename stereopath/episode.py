@@ -25,9 +25,10 @@ from stereopath.envs.cameras import PinholeCamera
 
 MAP_CHOICES = ("stereo", "image")
 
-#: the columns of metrics.json / a sweep's episodes.csv, in order
+#: the columns of metrics.json / a sweep's episodes.csv, in order. ``success`` = goal reached with no
+#: pit, hill or box collision (BARN); ``reached_goal`` = goal reached, collisions or not.
 METRIC_FIELDS = (
-    "seed", "planner", "map", "difficulty", "success", "reason", "time_s", "path_length_m",
+    "seed", "planner", "map", "difficulty", "success", "reached_goal", "reason", "time_s", "path_length_m",
     "optimal_length_m", "barn_score", "collisions_pit", "collisions_hill", "collisions_box",
     "perception_s", "planning_s", "smoothing_s", "tracking_rmse_m", "tracking_max_m",
     "localization_rmse_m", "heading_rmse_deg", "steps", "wall_s",
@@ -137,7 +138,8 @@ def _metrics(seed: int, planner: str, map_kind: str, difficulty: str, score: dic
     col = score["collisions"]
     return {
         "seed": int(seed), "planner": planner, "map": map_kind, "difficulty": difficulty,
-        "success": bool(score["success"]), "reason": reason or ("goal_reached" if score["success"] else "unknown"),
+        "success": bool(score["success"]), "reached_goal": bool(score["reached_goal"]),
+        "reason": reason or ("goal_reached" if score["reached_goal"] else "unknown"),
         "time_s": float(score["time_s"]), "path_length_m": float(score["path_length_m"]),
         "optimal_length_m": float(score["optimal_length_m"]), "barn_score": float(score["barn_score"]),
         "collisions": {"pit": int(col["pit"]), "hill": int(col["hill"]), "box": int(col["box"])},
