@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -24,23 +25,98 @@ IntRange = tuple[int, int]
 DIFFICULTIES = ("easy", "default", "hard", "paper_scene1", "paper_scene2", "paper_scene3", "paper_scene4")
 
 
-def _check_range(name: str, value: float, lo: float, hi: float, *, lo_open: bool = False) -> None:
-    ok = (lo < value if lo_open else lo <= value) and value <= hi
-    if not (isinstance(value, (int, float, np.integer, np.floating)) and math.isfinite(value) and ok):
-        left = "(" if lo_open else "["
-        raise ValueError(f"{name}={value!r} is out of range; allowed {left}{lo}, {hi}]")
+#: PyBullet (3.2.7) crashes with a segmentation fault when a heightfield has more than about 2.1
+#: million samples (measured: 1449 x 1449 loads, 1460 x 1460 crashes); the config refuses more than
+#: this many (rows x cols) before PyBullet is called.
+MAX_HEIGHTFIELD_SAMPLES = 2_000_000
+
+Bound = float | Callable[["StereoPathConfig"], float]
 
 
-def _check_pair(name: str, pair: Any, lo: float, hi: float, *, integer: bool = False) -> None:
-    if not (isinstance(pair, (tuple, list)) and len(pair) == 2):
-        raise ValueError(f"{name}={pair!r} must be a (min, max) pair within [{lo}, {hi}]")
-    a, b = pair
-    for v in (a, b):
-        if integer and not isinstance(v, (int, np.integer)):
-            raise ValueError(f"{name}={pair!r} must hold integers within [{lo}, {hi}]")
-        _check_range(name, v, lo, hi)
-    if a > b:
-        raise ValueError(f"{name}={pair!r}: min must not exceed max (allowed [{lo}, {hi}])")
+@dataclass(frozen=True)
+class FieldRule:
+    """How one config field is validated (the table :data:`FIELD_RULES`; tests iterate it).
+
+    ``kind``: ``"float"`` (a real number; ``bool`` is not one), ``"int"``, ``"pair"`` / ``"int_pair"``
+    (a ``(min, max)`` tuple; a list or array of two is converted to a tuple, so the config stays
+    hashable), ``"opt_float"`` (None or a float), ``"bool"``, ``"choice"`` (one of ``choices``),
+    ``"array"`` (None or a numpy array, checked by the heightmap rules). ``lo`` / ``hi`` are numbers or
+    functions of the config (a bound that depends on another field, validated before this one).
+    """
+
+    kind: str
+    lo: Bound | None = None
+    hi: Bound | None = None
+    lo_open: bool = False
+    choices: tuple[Any, ...] = ()
+
+    def bounds(self, cfg: StereoPathConfig) -> tuple[float, float]:
+        lo = self.lo(cfg) if callable(self.lo) else self.lo
+        hi = self.hi(cfg) if callable(self.hi) else self.hi
+        return (-math.inf if lo is None else float(lo)), (math.inf if hi is None else float(hi))
+
+
+def _is_real(v: Any) -> bool:
+    return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, (bool, np.bool_))
+
+
+def _is_int(v: Any) -> bool:
+    return isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_))
+
+
+def _allowed(rule: FieldRule, lo: float, hi: float) -> str:
+    left = "(" if rule.lo_open else "["
+    what = {"int": "an integer", "int_pair": "a (min, max) pair of integers", "pair": "a (min, max) pair",
+            "opt_float": "None or a number"}.get(rule.kind, "a number")
+    return f"{what} in {left}{lo:g}, {hi:g}]"
+
+
+def _check_number(name: str, value: Any, rule: FieldRule, lo: float, hi: float, integer: bool) -> None:
+    if not (_is_int(value) if integer else _is_real(value)):
+        raise ValueError(f"{name}={value!r} must be {_allowed(rule, lo, hi)} (got {type(value).__name__})")
+    ok = (lo < value if rule.lo_open else lo <= value) and value <= hi
+    if not (math.isfinite(float(value)) and ok):
+        raise ValueError(f"{name}={value!r} is out of range; allowed {_allowed(rule, lo, hi)}")
+
+
+def _validate_field(cfg: StereoPathConfig, name: str, rule: FieldRule) -> None:
+    value = getattr(cfg, name)
+    if rule.kind == "choice":
+        same_type = _is_int(value) if _is_int(rule.choices[0]) else isinstance(value, type(rule.choices[0]))
+        if not (same_type and value in rule.choices):
+            raise ValueError(f"{name}={value!r} must be one of {rule.choices}")
+        return
+    if rule.kind == "bool":
+        if not isinstance(value, (bool, np.bool_)):
+            raise ValueError(f"{name}={value!r} must be True or False")
+        object.__setattr__(cfg, name, bool(value))
+        return
+    if rule.kind == "array":
+        if value is not None and not isinstance(value, np.ndarray):
+            raise ValueError(f"{name} must be None or a numpy array (got {type(value).__name__})")
+        return
+    lo, hi = rule.bounds(cfg)
+    if rule.kind == "opt_float":
+        if value is not None:
+            _check_number(name, value, rule, lo, hi, integer=False)
+        return
+    if rule.kind in ("float", "int"):
+        _check_number(name, value, rule, lo, hi, integer=rule.kind == "int")
+        return
+    # pairs
+    integer = rule.kind == "int_pair"
+    if isinstance(value, (list, np.ndarray)) and len(value) == 2:
+        value = tuple(v.item() if isinstance(v, np.generic) else v for v in value)
+        object.__setattr__(cfg, name, value)  # a tuple keeps the frozen config hashable
+    if not (isinstance(value, tuple) and len(value) == 2):
+        raise ValueError(f"{name}={value!r} must be {_allowed(rule, lo, hi)}")
+    for v in value:
+        if not (_is_int(v) if integer else _is_real(v)):
+            raise ValueError(f"{name}={value!r} must be {_allowed(rule, lo, hi)}")
+        if not (math.isfinite(float(v)) and lo <= v <= hi):
+            raise ValueError(f"{name}={value!r} is out of range; allowed {_allowed(rule, lo, hi)}")
+    if value[0] > value[1]:
+        raise ValueError(f"{name}={value!r}: min must not exceed max (allowed {_allowed(rule, lo, hi)})")
 
 
 @dataclass(frozen=True)
@@ -120,91 +196,29 @@ class StereoPathConfig:
     reward_success_bonus: float = 10.0
 
     def __post_init__(self) -> None:
-        if self.difficulty not in DIFFICULTIES:
-            raise ValueError(f"difficulty={self.difficulty!r} is not one of {DIFFICULTIES}")
-        _check_range("arena_size_m", self.arena_size_m, 3.0, 40.0)
-        _check_range("terrain_cell_m", self.terrain_cell_m, 0.02, 0.25)
-        for name in ("n_hills", "n_pits", "n_blocks", "n_walls"):
-            _check_pair(name, getattr(self, name), 0, 12, integer=True)
-        if not isinstance(self.n_distractors, (int, np.integer)):
-            raise ValueError(f"n_distractors={self.n_distractors!r} must be an integer in [0, 6]")
-        _check_range("n_distractors", self.n_distractors, 0, 6)
-        _check_pair("relief_radius_m", self.relief_radius_m, 0.3, 3.0)
-        min_relief = self.obstacle_min_relief_m
-        _check_pair("hill_height_m", self.hill_height_m, min_relief, 2.0)
-        _check_pair("pit_depth_m", self.pit_depth_m, min_relief, 2.0)
-        _check_pair("flank_slope_deg", self.flank_slope_deg, self.obstacle_min_flank_deg, 80.0)
-        _check_pair("block_size_m", self.block_size_m, 0.2, 3.0)
-        _check_pair("block_height_m", self.block_height_m, min_relief, 2.0)
-        _check_pair("wall_length_m", self.wall_length_m, 0.5, 6.0)
-        _check_range("wall_thickness_m", self.wall_thickness_m, 0.1, 1.0)
-        _check_range("ground_relief_m", self.ground_relief_m, 0.0, 0.5 * self.ugv_climbable_step_m)
-        _check_range("p_relief_on_line", self.p_relief_on_line, 0.0, 1.0)
-        _check_range("p_box_on_line", self.p_box_on_line, 0.0, 1.0)
-        _check_pair("start_goal_separation_m", self.start_goal_separation_m, 1.0, 0.9 * self.arena_size_m * 1.414)
-        _check_range("goal_radius_m", self.goal_radius_m, 0.1, 1.5)
-        if self.texture_px not in (128, 256, 512, 1024, 2048):
-            raise ValueError(f"texture_px={self.texture_px!r} must be one of 128, 256, 512, 1024, 2048")
+        for name, rule in FIELD_RULES.items():  # in dependency order: a bound's fields come first
+            _validate_field(self, name, rule)
         if self.heightmap is not None:
-            hm = np.asarray(self.heightmap)
-            if hm.ndim != 2 or min(hm.shape) < 8 or not np.issubdtype(hm.dtype, np.floating):
-                raise ValueError("heightmap must be a 2-D float array of heights [m] with both sides >= 8")
-            if not np.all(np.isfinite(hm)):
-                raise ValueError("heightmap must hold finite heights [m] (no NaN/inf)")
-            if self.heightmap_cell_m is None:
-                raise ValueError("heightmap_cell_m must be given with heightmap (allowed [0.02, 0.25] m)")
-            _check_range("heightmap_cell_m", self.heightmap_cell_m, 0.02, 0.25)
-            if self.heightmap_texture is not None:
-                tex = np.asarray(self.heightmap_texture)
-                if tex.ndim != 3 or tex.shape[2] != 3 or tex.dtype != np.uint8:
-                    raise ValueError("heightmap_texture must be an (H, W, 3) uint8 RGB image")
+            self._validate_heightmap()
         elif self.heightmap_cell_m is not None or self.heightmap_texture is not None:
             raise ValueError("heightmap_cell_m / heightmap_texture need heightmap to be given")
-
-        _check_range("ugv_max_speed_mps", self.ugv_max_speed_mps, 0.05, 3.0)
-        _check_range("ugv_max_yaw_rate_radps", self.ugv_max_yaw_rate_radps, 0.1, 6.0)
-        _check_range("ugv_max_accel_mps2", self.ugv_max_accel_mps2, 0.05, 10.0)
-        _check_range("ugv_max_jerk_mps3", self.ugv_max_jerk_mps3, 0.1, 100.0)
-        _check_range("ugv_climbable_slope_deg", self.ugv_climbable_slope_deg, 5.0, 30.0)
-        _check_range("ugv_climbable_step_m", self.ugv_climbable_step_m, 0.01, 0.1)
-        if not isinstance(self.ugv_marker_id, (int, np.integer)):
-            raise ValueError(f"ugv_marker_id={self.ugv_marker_id!r} must be an integer in [0, 49]")
-        _check_range("ugv_marker_id", self.ugv_marker_id, 0, 49)
-        _check_range("odom_scale_error_std", self.odom_scale_error_std, 0.0, 0.2)
-        _check_range("odom_speed_noise_mps", self.odom_speed_noise_mps, 0.0, 0.5)
-        _check_range("odom_yaw_rate_noise_radps", self.odom_yaw_rate_noise_radps, 0.0, 1.0)
-
-        _check_range("altitude_m", self.altitude_m, 3.0, 60.0)
-        _check_range("fov_deg", self.fov_deg, 20.0, 120.0)
-        for name in ("image_width_px", "image_height_px"):
-            v = getattr(self, name)
-            if not isinstance(v, (int, np.integer)):
-                raise ValueError(f"{name}={v!r} must be an integer in [64, 2048]")
-            _check_range(name, v, 64, 2048)
-        _check_range("baseline_m", self.baseline_m, 0.05, 5.0)
-        _check_range("tracking_hz", self.tracking_hz, 0.0, float(self.control_hz))
-        if not isinstance(self.tracking_roi_px, (int, np.integer)):
-            raise ValueError(f"tracking_roi_px={self.tracking_roi_px!r} must be an integer")
-        _check_range("tracking_roi_px", self.tracking_roi_px, 64, min(self.image_width_px, self.image_height_px))
-        _check_range("image_noise_std", self.image_noise_std, 0.0, 50.0)
-        _check_range("baseline_error_m", self.baseline_error_m, -0.5 * self.baseline_m, 0.5 * self.baseline_m)
-        _check_range("camera_jitter_m", self.camera_jitter_m, 0.0, 0.5)
-        _check_range("camera_jitter_deg", self.camera_jitter_deg, 0.0, 5.0)
-
-        for name in ("physics_hz", "control_hz"):
-            if not isinstance(getattr(self, name), (int, np.integer)):
-                raise ValueError(f"{name}={getattr(self, name)!r} must be an integer")
-        _check_range("physics_hz", self.physics_hz, 60, 2000)
-        _check_range("control_hz", self.control_hz, 1, 100)
+        else:
+            n = int(round(self.arena_size_m / self.terrain_cell_m)) + 1
+            if n * n > MAX_HEIGHTFIELD_SAMPLES:
+                side = (math.isqrt(MAX_HEIGHTFIELD_SAMPLES) - 1) * self.terrain_cell_m
+                raise ValueError(
+                    f"arena_size_m={self.arena_size_m} at terrain_cell_m={self.terrain_cell_m} needs a {n} x {n} "
+                    f"heightfield; at most {MAX_HEIGHTFIELD_SAMPLES} samples are allowed (PyBullet crashes beyond "
+                    f"~2.1 million): raise terrain_cell_m or keep arena_size_m <= {side:.2f}")
+            sep_hi = _separation_hi(self)
+            if self.start_goal_separation_m[1] > sep_hi:
+                raise ValueError(
+                    f"start_goal_separation_m={self.start_goal_separation_m} does not fit arena_size_m="
+                    f"{self.arena_size_m}: its max must be <= {sep_hi:.3f} (0.9 x the arena's diagonal)")
         if self.physics_hz % self.control_hz != 0:
             raise ValueError(
                 f"physics_hz={self.physics_hz} must be a multiple of control_hz={self.control_hz}"
             )
-        if not isinstance(self.privileged, bool):
-            raise ValueError(f"privileged={self.privileged!r} must be a bool")
-        for name in ("reward_progress_per_m", "reward_collision_penalty", "reward_time_penalty_per_s",
-                     "reward_success_bonus"):
-            _check_range(name, getattr(self, name), 0.0, 1e4)
         half_view = self.altitude_m * math.tan(math.radians(self.fov_deg) / 2.0)
         aspect = self.image_width_px / self.image_height_px
         need = self.arena_size_m / 2.0 + 0.5 * (self.baseline_m + abs(self.baseline_error_m))
@@ -213,6 +227,43 @@ class StereoPathConfig:
                 f"the arena ({self.arena_size_m} m) must lie in view of both cameras: raise altitude_m "
                 f"({self.altitude_m}) or fov_deg ({self.fov_deg}), or shrink arena_size_m/baseline_m"
             )
+
+    def _validate_heightmap(self) -> None:
+        """Shape, dtype, finiteness, size limit and span of a user heightmap; stores a private copy.
+
+        The copy (read-only) is taken here, so changing the caller's array after ``make`` changes
+        nothing. A heightmap scene places start and goal itself (at least half the arena apart), so
+        ``start_goal_separation_m`` does not apply to it.
+        """
+        hm = self.heightmap
+        if not isinstance(hm, np.ndarray) or hm.ndim != 2 or not np.issubdtype(hm.dtype, np.floating):
+            raise ValueError("heightmap must be a 2-D float numpy array of heights [m]")
+        if hm.shape[0] != hm.shape[1] or hm.shape[0] < 8:
+            raise ValueError(f"heightmap must be square with sides >= 8 (got shape {hm.shape}); pad it with flat "
+                             "ground")
+        if hm.size > MAX_HEIGHTFIELD_SAMPLES:
+            raise ValueError(
+                f"heightmap has {hm.shape[0]} x {hm.shape[1]} = {hm.size} samples; at most {MAX_HEIGHTFIELD_SAMPLES} "
+                "are allowed (PyBullet crashes beyond ~2.1 million): resample it to a coarser heightmap_cell_m")
+        if not np.all(np.isfinite(hm)):
+            raise ValueError("heightmap must hold finite heights [m] (no NaN/inf)")
+        if self.heightmap_cell_m is None:
+            raise ValueError("heightmap_cell_m must be given with heightmap (allowed [0.02, 0.25] m)")
+        span = (hm.shape[0] - 1) * self.heightmap_cell_m
+        if abs(span - self.arena_size_m) > 1e-6:
+            raise ValueError(
+                f"heightmap spans {span:.3f} m ((side - 1) * heightmap_cell_m) but arena_size_m={self.arena_size_m}:"
+                f" set arena_size_m={span:g}")
+        copy = np.array(hm, dtype=np.float64, copy=True)
+        copy.setflags(write=False)
+        object.__setattr__(self, "heightmap", copy)
+        if self.heightmap_texture is not None:
+            tex = self.heightmap_texture
+            if tex.ndim != 3 or tex.shape[2] != 3 or tex.dtype != np.uint8:
+                raise ValueError("heightmap_texture must be an (H, W, 3) uint8 RGB image")
+            tex = np.array(tex, copy=True)
+            tex.setflags(write=False)
+            object.__setattr__(self, "heightmap_texture", tex)
 
     # --- derived quantities (documented capability and margins) ------------------------------------
     @property
@@ -236,6 +287,71 @@ class StereoPathConfig:
     @property
     def fx_px(self) -> float:
         return (self.image_height_px / 2.0) / math.tan(math.radians(self.fov_deg) / 2.0)
+
+
+
+def _separation_hi(cfg: StereoPathConfig) -> float:
+    return 0.9 * cfg.arena_size_m * 1.414
+
+
+#: The validation table of :class:`StereoPathConfig`, in dependency order (a bound that reads another
+#: field comes after it). Every dataclass field has an entry (a test checks this, and each rule).
+FIELD_RULES: dict[str, FieldRule] = {
+    "difficulty": FieldRule("choice", choices=DIFFICULTIES),
+    "arena_size_m": FieldRule("float", 3.0, 40.0),
+    "terrain_cell_m": FieldRule("float", 0.02, 0.25),
+    "n_hills": FieldRule("int_pair", 0, 12),
+    "n_pits": FieldRule("int_pair", 0, 12),
+    "n_blocks": FieldRule("int_pair", 0, 12),
+    "n_walls": FieldRule("int_pair", 0, 12),
+    "n_distractors": FieldRule("int", 0, 6),
+    "relief_radius_m": FieldRule("pair", 0.3, 3.0),
+    "ugv_climbable_slope_deg": FieldRule("float", 5.0, 30.0),
+    "ugv_climbable_step_m": FieldRule("float", 0.01, 0.1),
+    "hill_height_m": FieldRule("pair", lambda c: c.obstacle_min_relief_m, 2.0),
+    "pit_depth_m": FieldRule("pair", lambda c: c.obstacle_min_relief_m, 2.0),
+    "flank_slope_deg": FieldRule("pair", lambda c: c.obstacle_min_flank_deg, 80.0),
+    "block_size_m": FieldRule("pair", 0.2, 3.0),
+    "block_height_m": FieldRule("pair", lambda c: c.obstacle_min_relief_m, 2.0),
+    "wall_length_m": FieldRule("pair", 0.5, 6.0),
+    "wall_thickness_m": FieldRule("float", 0.1, 1.0),
+    "ground_relief_m": FieldRule("float", 0.0, lambda c: 0.5 * c.ugv_climbable_step_m),
+    "p_relief_on_line": FieldRule("float", 0.0, 1.0),
+    "p_box_on_line": FieldRule("float", 0.0, 1.0),
+    # the upper bound against the arena's size is checked after all fields (generated scenes only)
+    "start_goal_separation_m": FieldRule("pair", 1.0, 0.9 * 40.0 * 1.414),
+    "goal_radius_m": FieldRule("float", 0.1, 1.5),
+    "texture_px": FieldRule("choice", choices=(128, 256, 512, 1024, 2048)),
+    "heightmap": FieldRule("array"),
+    "heightmap_cell_m": FieldRule("opt_float", 0.02, 0.25),
+    "heightmap_texture": FieldRule("array"),
+    "ugv_max_speed_mps": FieldRule("float", 0.05, 3.0),
+    "ugv_max_yaw_rate_radps": FieldRule("float", 0.1, 6.0),
+    "ugv_max_accel_mps2": FieldRule("float", 0.05, 10.0),
+    "ugv_max_jerk_mps3": FieldRule("float", 0.1, 100.0),
+    "ugv_marker_id": FieldRule("int", 0, 49),
+    "odom_scale_error_std": FieldRule("float", 0.0, 0.2),
+    "odom_speed_noise_mps": FieldRule("float", 0.0, 0.5),
+    "odom_yaw_rate_noise_radps": FieldRule("float", 0.0, 1.0),
+    "altitude_m": FieldRule("float", 3.0, 60.0),
+    "fov_deg": FieldRule("float", 20.0, 120.0),
+    "image_width_px": FieldRule("int", 64, 2048),
+    "image_height_px": FieldRule("int", 64, 2048),
+    "baseline_m": FieldRule("float", 0.05, 5.0),
+    "physics_hz": FieldRule("int", 60, 2000),
+    "control_hz": FieldRule("int", 1, 100),
+    "tracking_hz": FieldRule("float", 0.0, lambda c: float(c.control_hz)),
+    "tracking_roi_px": FieldRule("int", 64, lambda c: min(c.image_width_px, c.image_height_px)),
+    "image_noise_std": FieldRule("float", 0.0, 50.0),
+    "baseline_error_m": FieldRule("float", lambda c: -0.5 * c.baseline_m, lambda c: 0.5 * c.baseline_m),
+    "camera_jitter_m": FieldRule("float", 0.0, 0.5),
+    "camera_jitter_deg": FieldRule("float", 0.0, 5.0),
+    "privileged": FieldRule("bool"),
+    "reward_progress_per_m": FieldRule("float", 0.0, 1e4),
+    "reward_collision_penalty": FieldRule("float", 0.0, 1e4),
+    "reward_time_penalty_per_s": FieldRule("float", 0.0, 1e4),
+    "reward_success_bonus": FieldRule("float", 0.0, 1e4),
+}
 
 
 def preset(difficulty: str = "default", **overrides: Any) -> StereoPathConfig:

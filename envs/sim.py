@@ -11,7 +11,6 @@ from __future__ import annotations
 import ctypes
 import math
 import os
-import shutil
 import sys
 import tempfile
 from collections.abc import Iterator
@@ -78,7 +77,6 @@ class Sim:
         self.client = _connect()
         self._built = False  # a world was built on this client (the next reset_world reconnects)
         self.physics_hz = physics_hz
-        self._tmp = Path(tempfile.mkdtemp(prefix="stereopath_"))
         self._bodies: dict[str, int] = {}
         self._joints: dict[str, int] = {}
         self._closed = False
@@ -166,16 +164,16 @@ class Sim:
     def _load_texture(self, name: str, rgb: np.ndarray) -> int:
         """Load ``rgb`` ((H, W, 3) uint8) as a texture of this client; no file is left behind.
 
-        The file exists only between its write and ``loadTexture`` (PyBullet keeps the pixels), so a
-        killed process leaves at most one texture file in its ``stereopath_*`` directory.
+        PyBullet loads textures only from files: the PNG lives in a ``stereopath_*`` temporary
+        directory only between its write and ``loadTexture`` (PyBullet keeps the pixels), so an env
+        that is never closed, or a killed process, leaves nothing in the temporary directory (at most
+        this one file if killed in between).
         """
         rgb = np.ascontiguousarray(rgb, dtype=np.uint8)
-        path = self._tmp / name
-        cv2.imwrite(str(path), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_PNG_COMPRESSION, 1])
-        try:
+        with tempfile.TemporaryDirectory(prefix="stereopath_") as tmp:
+            path = Path(tmp) / name
+            cv2.imwrite(str(path), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_PNG_COMPRESSION, 1])
             return self.client.loadTexture(str(path))
-        finally:
-            path.unlink(missing_ok=True)
 
     def _marker_texture(self, marker_id: int) -> np.ndarray:
         if self._marker_rgb is None or self._marker_id != marker_id:
@@ -276,7 +274,6 @@ class Sim:
             self.client.disconnect()
         except pybullet.error:
             pass
-        shutil.rmtree(self._tmp, ignore_errors=True)
 
 
 def wheel_targets(v_mps: float, omega_radps: float) -> tuple[float, float]:

@@ -50,7 +50,9 @@ class StereoPathEnv(gym.Env):
 
     ``info`` at reset holds ``calibration`` (K, fx, fy, cx, cy, baseline_m, image_size,
     camera_height_m, left_pose, right_pose: the *calibrated* rig; robustness options make the truth
-    differ), ``tracking_roi_px``, ``ugv`` (documented capability and limits) and ``score``.
+    differ), ``tracking_roi_px``, ``ugv`` (documented capability and limits), ``obstacles``
+    (``{kind: {"requested": n, "placed": m}}`` for hill, pit, block, wall: a crowded arena may hold
+    fewer than the config's ranges drew; {} for a user heightmap) and ``score``.
 
     **Action**: ``Box([-v_max, -w_max], [v_max, w_max])`` = (linear velocity [m/s], angular velocity
     [rad/s]). A non-finite action raises ``ValueError``; a finite action beyond the limits saturates
@@ -197,6 +199,7 @@ class StereoPathEnv(gym.Env):
             "calibration": self._rig.calibration(),
             "tracking_roi_px": cfg.tracking_roi_px,
             "ugv": self.ugv_capability(),
+            "obstacles": terrain.obstacle_counts(),
             "score": self._scorer.score.as_dict(),
         }
         return self._observation(pose), info

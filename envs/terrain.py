@@ -75,6 +75,24 @@ class Terrain:
     distractors: list[Disc] = field(default_factory=list)
     free_for_ugv: np.ndarray | None = None  # bool: obstacle-free at the UGV footprint (+ margin)
     ugv_pose: np.ndarray | None = None  # (x, y, z, roll, pitch, yaw), filled in by the env's ground_truth()
+    #: obstacles the generator drew per kind (hill, pit, block, wall); empty for a user heightmap
+    requested_counts: dict[str, int] = field(default_factory=dict)
+
+    def placed_counts(self) -> dict[str, int]:
+        """Obstacles in the scene per kind (hill, pit, block, wall)."""
+        return {"hill": sum(r.height_m > 0 for r in self.reliefs), "pit": sum(r.height_m < 0 for r in self.reliefs),
+                "block": sum(b.kind == "block" for b in self.boxes), "wall": sum(b.kind == "wall" for b in self.boxes)}
+
+    def obstacle_counts(self) -> dict[str, dict[str, int]]:
+        """``{kind: {"requested": n, "placed": m}}`` of a generated scene ({} for a user heightmap).
+
+        The generator draws each count from its config range, then places the features at random
+        where they keep clear of each other, of start and goal; one that finds no room in its tries
+        is left out, so ``placed`` may be below ``requested`` in a crowded arena. The shortfall is
+        reported here (and in ``info["obstacles"]`` and the episode's metrics), never hidden.
+        """
+        placed = self.placed_counts()
+        return {k: {"requested": int(n), "placed": int(placed[k])} for k, n in self.requested_counts.items()}
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -241,6 +259,7 @@ def _try_generate(cfg: StereoPathConfig, rng: np.random.Generator, footprint_rad
 
     n_hills, n_pits = _randint(rng, cfg.n_hills), _randint(rng, cfg.n_pits)
     n_blocks, n_walls = _randint(rng, cfg.n_blocks), _randint(rng, cfg.n_walls)
+    requested = {"hill": n_hills, "pit": n_pits, "block": n_blocks, "wall": n_walls}
     reliefs: list[Relief] = []
     boxes: list[BoxObstacle] = []
 
@@ -311,7 +330,7 @@ def _try_generate(cfg: StereoPathConfig, rng: np.random.Generator, footprint_rad
     free = free_space_for_footprint(kind, cell, footprint_radius_m)
     t = Terrain(heights, kind, cell, (-half, -half), (float(start[0]), float(start[1])), start_yaw,
                 (float(goal[0]), float(goal[1])), cfg.goal_radius_m, np.zeros((1, 1, 3), np.uint8),
-                boxes, reliefs, [], free)
+                boxes, reliefs, [], free, requested_counts=requested)
     rc = t.world_to_cell(np.stack([start, goal]))
     if not connected(free, tuple(rc[0]), tuple(rc[1])):
         return None
@@ -389,16 +408,10 @@ def classify_heightmap(heights_m: np.ndarray, cell_size_m: float, climbable_slop
 
 
 def from_heightmap(cfg: StereoPathConfig, rng: np.random.Generator, footprint_radius_m: float) -> Terrain:
+    # shape, finiteness, size and span were validated (and the array copied) by the config
     hm = np.asarray(cfg.heightmap, dtype=float)
-    if hm.shape[0] != hm.shape[1]:
-        raise ValueError(f"heightmap must be square (got shape {hm.shape}); pad it with flat ground")
     cell = float(cfg.heightmap_cell_m)  # type: ignore[arg-type]
     size = (hm.shape[0] - 1) * cell
-    if abs(size - cfg.arena_size_m) > 1e-6:
-        raise ValueError(
-            f"heightmap spans {size:.3f} m but arena_size_m={cfg.arena_size_m}: set arena_size_m to "
-            "(side - 1) * heightmap_cell_m"
-        )
     kind = classify_heightmap(hm, cell, cfg.ugv_climbable_slope_deg, cfg.ugv_climbable_step_m)
     free = free_space_for_footprint(kind, cell, footprint_radius_m)
     half = size / 2.0

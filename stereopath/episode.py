@@ -31,7 +31,7 @@ METRIC_FIELDS = (
     "seed", "planner", "map", "difficulty", "success", "reached_goal", "reason", "time_s", "path_length_m",
     "optimal_length_m", "barn_score", "collisions_pit", "collisions_hill", "collisions_box",
     "perception_s", "planning_s", "smoothing_s", "tracking_rmse_m", "tracking_max_m",
-    "localization_rmse_m", "heading_rmse_deg", "steps", "wall_s",
+    "localization_rmse_m", "heading_rmse_deg", "obstacles_requested", "obstacles_placed", "steps", "wall_s",
 )
 
 
@@ -69,6 +69,7 @@ def run_episode(seed: int, planner: str = "image_based", map_kind: str = "stereo
     env = gym.make("StereoPath-v0", difficulty=difficulty, render_mode=render_mode, **kwargs)
     try:
         obs, info = env.reset(seed=seed)
+        reset_info = info
         ugv = info["ugv"]
         agent = Agent(AgentConfig(planner=planner, map_kind="depth-aware" if map_kind == "stereo" else "depth-blind",
                                   seed=seed), ugv)
@@ -110,6 +111,10 @@ def run_episode(seed: int, planner: str = "image_based", map_kind: str = "stereo
                     reason = agent.gave_up
                     break
         metrics = _metrics(seed, planner, map_kind, difficulty, score, reason, agent, status, rec, steps)
+        # how many obstacles the scene holds against how many its config drew (a crowded arena holds fewer)
+        counts = reset_info.get("obstacles") or {}
+        metrics["obstacles_requested"] = sum(c["requested"] for c in counts.values()) if counts else None
+        metrics["obstacles_placed"] = sum(c["placed"] for c in counts.values()) if counts else None
         metrics["wall_s"] = time.perf_counter() - wall0
         return metrics, rec
     finally:
