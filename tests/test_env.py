@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import ast
 import math
-import resource
 import warnings
 from pathlib import Path
 
@@ -107,21 +106,7 @@ def test_two_envs_do_not_interfere_and_close_is_idempotent():
     b.close()
 
 
-def test_reset_cycles_do_not_leak_memory():
-    env = gym.make("StereoPath-v0", **SMALL)
-
-    def rss_mb() -> float:
-        with open("/proc/self/statm") as f:
-            return int(f.read().split()[1]) * resource.getpagesize() / 2**20
-
-    for s in range(5):
-        env.reset(seed=s)
-    base = rss_mb()
-    for s in range(5, 200):
-        env.reset(seed=s)
-    growth = rss_mb() - base
-    env.close()
-    assert growth <= 50.0, f"RSS grew by {growth:.1f} MB over 195 resets"
+# the reset memory bound (< 20 MB over 100 resets) is tests/test_contract_env.py's
 
 
 def _pybullet_calls(tree: ast.AST, module_names: set[str]) -> list[int]:
