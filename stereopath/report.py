@@ -8,7 +8,8 @@ Statistics, per (difficulty, settings, planner, map) group, each with a 95% inte
   the percentile bootstrap of the mean, 2000 resamples from a fixed seed (so the same rows give the
   same summary). With one value the interval is that value.
 
-Denominators: the success rate counts every episode, a failed (error) row as a failure; the
+Success is the env's: the goal reached with no pit, hill or box collision (``reached_goal`` in the CSV
+also counts collided runs). Denominators: the success rate counts every episode, a failed (error) row as a failure; the
 collision rates, compute times and BARN score count the episodes that ran (no error); time to goal
 and path length over optimal count the successful episodes.
 """
@@ -182,7 +183,9 @@ def summary_markdown(rows: Sequence[dict[str, Any]], spec: dict[str, Any] | None
     lines += [
         "",
         "Each cell: estimate [95% interval]. Rates: Wilson score interval. Means: percentile bootstrap of "
-        f"the mean ({N_BOOTSTRAP} resamples, seed {BOOTSTRAP_SEED}). Success counts every episode (an error "
+        f"the mean ({N_BOOTSTRAP} resamples, seed {BOOTSTRAP_SEED}). Success = the goal reached with no pit, hill "
+        "or box collision (BARN's rule; the CSV's `reached_goal` also counts collided runs, and their reason "
+        "stays `goal_reached`). Success counts every episode (an error "
         "row is a failure); collision rates (fraction of episodes with >= 1 contact), compute times and BARN "
         "score count the episodes that ran; time to goal and length / optimal count the successful ones. "
         "`n` = episodes; compute times are seconds of wall-clock time in one worker process. Optimal = the "

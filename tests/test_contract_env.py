@@ -64,13 +64,16 @@ def test_reset_after_another_seed_renders_what_a_fresh_env_renders():
 
 
 def _rss_mb() -> float:
-    ctypes.CDLL(None).malloc_trim(0)  # return freed heap to the OS: what is left is held, not cached
+    trim = getattr(ctypes.CDLL(None), "malloc_trim", None)  # glibc: return freed heap to the OS, so
+    if trim is not None:  # what RSS still counts is memory held, not memory cached by malloc
+        trim(0)
     with open("/proc/self/statm") as f:
         return int(f.read().split()[1]) * resource.getpagesize() / 2**20
 
 
 def test_100_resets_after_warm_up_grow_rss_by_less_than_20_mb():
-    env = gym.make("StereoPath-v0", **SMALL)  # the default 512 px ground texture: 0.4 MB a reset if kept
+    # tiny images keep the 100 resets cheap; the ground texture keeps its default 512 px (0.4 MB a reset if kept)
+    env = gym.make("StereoPath-v0", image_width_px=128, image_height_px=128, tracking_roi_px=64)
     for s in range(5):
         env.reset(seed=s)
     base = _rss_mb()
