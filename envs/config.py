@@ -1,8 +1,14 @@
 """The one configuration object of StereoPath-v0.
 
 Every option of the environment lives in :class:`StereoPathConfig`, a frozen dataclass validated in
-``__post_init__``: a value out of range raises ``ValueError`` naming the field and its allowed range,
-an unknown keyword raises ``TypeError`` (the dataclass constructor does that for us).
+``__post_init__`` from one table, :data:`FIELD_RULES` (every field has a rule; a test checks it): a
+value of the wrong type (a string for a number, ``True`` for a number, a float for an integer), NaN,
+inf or out of range raises ``ValueError`` whose message starts with the field's name and gives the
+allowed values; a list or array of two for a ``(min, max)`` pair is stored as a tuple, so a config
+is always hashable. An unknown keyword raises ``TypeError`` (the dataclass constructor does that).
+Cross-field limits follow: the heightfield size PyBullet survives (:data:`MAX_HEIGHTFIELD_SAMPLES`),
+a user heightmap's shape, finiteness and span (copied, read-only), start-goal separation against the
+arena, rates, and the arena in view of both cameras.
 
 Difficulty presets are functions of a name (:func:`preset`), so ``gym.make("StereoPath-v0",
 difficulty="hard", baseline_m=0.8)`` starts from the "hard" preset and overrides one field.

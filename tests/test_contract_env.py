@@ -180,11 +180,15 @@ def test_metrics_and_csv_carry_reached_goal_and_old_csvs_are_refused(tmp_path):
 # --- item 3: no step after the end ---------------------------------------------------------------------
 def test_step_after_termination_or_truncation_raises_reset_needed():
     env, infos, _ = _goal_run(mark_hill=False)
+    score_before = env.unwrapped._scorer.score.as_dict()
+    pose_before = env.unwrapped.sim.ugv_pose()
     with pytest.raises(gym.error.ResetNeeded):
         env.step(np.array([0.6, 0.0]))
     with pytest.raises(gym.error.ResetNeeded):  # the env itself too, without the wrappers
         env.unwrapped.step(np.array([0.6, 0.0]))
-    assert infos[-1]["score"]["success"] is True  # the refused steps changed nothing
+    # the refused steps changed nothing: no time, path or bonus added, the UGV did not move
+    assert env.unwrapped._scorer.score.as_dict() == score_before == infos[-1]["score"]
+    assert np.array_equal(env.unwrapped.sim.ugv_pose(), pose_before)
     env.close()
     env = gym.make("StereoPath-v0", max_episode_steps=3, **SMALL)
     env.reset(seed=0)
