@@ -72,8 +72,10 @@ def _rss_mb() -> float:
 
 
 def test_100_resets_after_warm_up_grow_rss_by_less_than_20_mb():
-    # tiny images keep the 100 resets cheap; the ground texture keeps its default 512 px (0.4 MB a reset if kept)
-    env = gym.make("StereoPath-v0", image_width_px=128, image_height_px=128, tracking_roi_px=64)
+    # tiny images and a small, coarse arena keep the 100 resets cheap (0.2 s each under load); the ground
+    # texture keeps its default 512 px (0.4 MB a reset when PyBullet keeps it)
+    env = gym.make("StereoPath-v0", image_width_px=128, image_height_px=128, tracking_roi_px=64, difficulty="easy",
+                   arena_size_m=6.0, terrain_cell_m=0.125, start_goal_separation_m=(3.0, 4.0), n_distractors=0)
     for s in range(5):
         env.reset(seed=s)
     base = _rss_mb()
