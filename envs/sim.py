@@ -1,7 +1,8 @@
 """The PyBullet world of one env: the only module of ``envs`` that talks to pybullet.
 
-:class:`Sim` owns one ``BulletClient`` (DIRECT, no GUI), so two envs in one process never share
-state: every call goes through ``self.client``, which passes its own client id. Bodies are looked up
+:class:`Sim` owns one ``BulletClient`` (DIRECT, no GUI) at a time, a new one for every episode (see
+:meth:`Sim.reset_world`), so two envs in one process, or two episodes of one env, never share state:
+every call goes through ``self.client``, which passes its own client id. Bodies are looked up
 by name (``sim.body("ugv")``); named getters (``ugv_pose()``, ``wheel_speeds_radps()``) read the
 physics; ``render(camera)`` draws a :class:`~stereopath.envs.cameras.PinholeCamera` with TinyRenderer.
 """
