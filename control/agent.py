@@ -4,8 +4,11 @@
 builds a planning problem on the stereo (depth-aware) or single-image (depth-blind) map, plans,
 and smooths the waypoints with ruckig. ``Agent.act(obs)`` predicts the pose with the wheel
 odometry, corrects it with the ArUco fix of each new tracking image (EKF, gated), and returns the
-regulated pure-pursuit command. Failures of perception or planning are an ``AgentStatus`` with a
-reason; ``act`` then returns a stop command.
+controller's command (regulated pure pursuit by default). The planner and the controller are
+plug-ins found by spec (``AgentConfig.planner`` / ``.controller``: a built-in name, an entry point,
+or ``"module:Class"``); the agent uses them only through their protocols
+(:class:`stereopath.planning.problem.Planner`, :mod:`stereopath.control.protocol`). Failures of
+perception or planning are an ``AgentStatus`` with a reason; ``act`` then returns a stop command.
 """
 
 from __future__ import annotations
@@ -19,24 +22,33 @@ import numpy as np
 
 from stereopath.control.limits import MotionLimits
 from stereopath.control.localization import LocalizationConfig, PoseEKF
-from stereopath.control.pure_pursuit import PurePursuitConfig, RegulatedPurePursuit
+from stereopath.control.protocol import Controller, TrajectoryProgress, as_command
+from stereopath.control.pure_pursuit import PurePursuitConfig
+from stereopath.control.registry import DEFAULT_CONTROLLER, controller_accepts_seed, make_controller
 from stereopath.control.simplify import simplify_polyline
 from stereopath.control.smoothing import Trajectory, smooth_path
 from stereopath.planning.inflate import inflate_occupancy
-from stereopath.planning.problem import Features, GridMap, PlanProblem, PlanResult
-from stereopath.planning.registry import make_planner
+from stereopath.planning.problem import Features, GridMap, PlanProblem, PlanResult, TerrainMaps
+from stereopath.planning.registry import make_planner, planner_accepts_seed
 
 MAP_KINDS = ("depth-aware", "depth-blind")
 
 
 @dataclass(frozen=True)
 class AgentConfig:
-    """Which planner on which map, and the agent's own seed (for sampling planners)."""
+    """Which planner on which map, which controller, and the agent's own seed (for sampling planners).
+
+    ``planner`` / ``controller``: specs (a built-in name, an entry point, or ``"module:Class"``).
+    ``controller_options`` go to the controller's constructor; for the default ``pure_pursuit``
+    without options, ``pure_pursuit`` (a PurePursuitConfig) is its configuration.
+    """
 
     planner: str = "image_based"
     map_kind: str = "depth-aware"
     seed: int = 0
     planner_options: tuple[tuple[str, Any], ...] = ()
+    controller: str = DEFAULT_CONTROLLER
+    controller_options: tuple[tuple[str, Any], ...] = ()
     use_tracking_fixes: bool = True
     # progress checker (as Nav2's): give up when the remaining path shrank less than this in that time
     progress_min_m: float = 0.10
@@ -83,7 +95,8 @@ class Agent:
         self.goal_xy: np.ndarray | None = None
         self.status: AgentStatus | None = None
         self._ekf: PoseEKF | None = None
-        self._pp: RegulatedPurePursuit | None = None
+        self._controller: Controller | None = None
+        self._progress: TrajectoryProgress | None = None  # for controllers that report no remaining_m
         self._calibration: dict | None = None
         self._last_time_s = 0.0
         self._last_fix_time_s = -1.0
@@ -142,7 +155,8 @@ class Agent:
             status.reason = f"smoothing_failed: {err}"
             return status
         status.smoothing_s = time.perf_counter() - t2
-        self._pp = RegulatedPurePursuit(self.trajectory, self.limits, cfg.pure_pursuit)
+        self._controller = make_controller(cfg.controller, self.trajectory, self.limits, **self._controller_options())
+        self._progress = None
         self._ekf = PoseEKF(*self.start_pose, config=cfg.localization)
         self._last_time_s = float(obs["time_s"][0])
         self._last_fix_time_s = float(obs["tracking_time_s"][0])
@@ -155,10 +169,19 @@ class Agent:
         return PerceptionConfig.from_ugv_info(self.ugv)
 
     def _planner_options(self) -> dict[str, Any]:
+        """The planner's options; ``seed`` added when its constructor takes one (and no rng is given)."""
         opts = dict(self.config.planner_options)
-        sampling = self.config.planner == "prm" or self.config.planner.startswith("ompl_")
-        if sampling and "seed" not in opts:
+        if "seed" not in opts and "rng" not in opts and planner_accepts_seed(self.config.planner):
             opts["seed"] = int(self.config.seed)
+        return opts
+
+    def _controller_options(self) -> dict[str, Any]:
+        cfg = self.config
+        opts = dict(cfg.controller_options)
+        if cfg.controller == DEFAULT_CONTROLLER and not opts:
+            opts["config"] = cfg.pure_pursuit
+        if "seed" not in opts and "rng" not in opts and controller_accepts_seed(cfg.controller):
+            opts["seed"] = int(cfg.seed)
         return opts
 
     def _problem(self, scene: Any) -> PlanProblem:
@@ -168,14 +191,15 @@ class Agent:
                          scene.features.candidate_source)
         return PlanProblem(stereo_map=stereo, image_map=image, start_xy_m=tuple(self.start_pose[:2]),
                            goal_xy_m=tuple(self.goal_xy), footprint_radius_m=float(self.ugv["footprint_radius_m"]),
-                           start_yaw_rad=float(self.start_pose[2]), features=feats, map_kind=self.config.map_kind)
+                           start_yaw_rad=float(self.start_pose[2]), features=feats, map_kind=self.config.map_kind,
+                           terrain=TerrainMaps.from_scene(scene))
 
     # --- act: localise and track ------------------------------------------------------------------
     def act(self, obs: dict[str, np.ndarray], pose_override: tuple[float, float, float] | None = None) -> np.ndarray:
         """The action for this step. ``pose_override`` (evaluation harnesses only) makes the
         controller track from that pose instead of the EKF's estimate — e.g. the true pose, to measure
         the controller alone; the EKF still runs so its error can be measured."""
-        if self._ekf is None or self._pp is None or self.gave_up is not None:
+        if self._ekf is None or self._controller is None or self.gave_up is not None:
             return np.zeros(2, np.float32)
         t = float(obs["time_s"][0])
         dt = t - self._last_time_s
@@ -193,10 +217,15 @@ class Agent:
                 else:
                     self.fixes_rejected += 1
         x, y, yaw = self._ekf.pose if pose_override is None else pose_override
-        cmd = self._pp.step(x, y, yaw, dt if dt > 0 else 0.05)
         cfg = self.config
-        if self._progress_ref is None or self._progress_ref[1] - cmd.remaining_m >= cfg.progress_min_m:
-            self._progress_ref = (t, cmd.remaining_m)
+        cmd, remaining = as_command(self._controller.step((x, y, yaw), dt if dt > 0 else 0.05), cfg.controller)
+        if remaining is None:
+            if self._progress is None:
+                assert self.trajectory is not None
+                self._progress = TrajectoryProgress(self.trajectory.pos_m)
+            remaining = self._progress.remaining_m((x, y))
+        if self._progress_ref is None or self._progress_ref[1] - remaining >= cfg.progress_min_m:
+            self._progress_ref = (t, remaining)
         elif t - self._progress_ref[0] > cfg.progress_timeout_s and not cmd.done:
             self.gave_up = (f"stuck: the remaining path shrank less than {cfg.progress_min_m} m "
                             f"in {cfg.progress_timeout_s} s")

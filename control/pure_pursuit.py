@@ -129,7 +129,10 @@ def _path_from(path: Trajectory | np.ndarray, vmax: float, use_speed: bool) -> t
 
 
 class RegulatedPurePursuit:
-    """Tracks a ``Trajectory`` (its geometry and speed profile) or an (N, 2) polyline."""
+    """Tracks a ``Trajectory`` (its geometry and speed profile) or an (N, 2) polyline.
+
+    Implements the controller protocol of :mod:`stereopath.control.protocol` (built from the
+    trajectory and the limits, ``step(pose, dt_s)``); the agent's default controller."""
 
     def __init__(self, path: Trajectory | np.ndarray, limits: MotionLimits | None = None,
                  config: PurePursuitConfig | None = None) -> None:
@@ -184,8 +187,13 @@ class RegulatedPurePursuit:
         t = float(np.clip((-qb + math.sqrt(disc)) / (2.0 * qa), 0.0, 1.0))
         return a + t * ab
 
-    def step(self, x_m: float, y_m: float, yaw_rad: float, dt_s: float) -> TrackingCommand:
-        """Command for the current pose estimate; ``dt_s`` [s] is the control period."""
+    def step(self, pose: tuple[float, float, float], dt_s: float) -> TrackingCommand:
+        """Command for the current pose estimate ``(x_m, y_m, yaw_rad)``; ``dt_s`` [s] is the control
+        period. The controller protocol (:mod:`stereopath.control.protocol`)."""
+        try:
+            x_m, y_m, yaw_rad = pose
+        except (TypeError, ValueError):
+            raise ValueError(f"pose must be (x_m, y_m, yaw_rad), got {pose!r}") from None
         for name, value in (("x_m", x_m), ("y_m", y_m), ("yaw_rad", yaw_rad)):
             if isinstance(value, bool) or not isinstance(value, (int, float, np.floating)) or not math.isfinite(value):
                 raise ValueError(f"{name} must be a finite number, got {value!r}")

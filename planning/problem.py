@@ -150,6 +150,93 @@ class Features:
         object.__setattr__(self, "segments_m", segments)
 
 
+#: traversal cost per metre on the traversability limit, above flat ground's 1 (see :class:`TerrainMaps`)
+TRAVERSAL_COST_WEIGHT = 4.0
+
+
+def _float_grid(value: object, name: str, shape: tuple[int, int] | None) -> np.ndarray:
+    if not isinstance(value, np.ndarray) or value.ndim != 2 or value.shape[0] < 1 or value.shape[1] < 1:
+        shape_text = getattr(value, "shape", type(value).__name__)
+        raise ValueError(f"{name} must be a 2-D numpy float array [rows, cols], got {shape_text}")
+    if not np.issubdtype(value.dtype, np.floating):
+        raise ValueError(f"{name} must have a float dtype, got {value.dtype}")
+    if shape is not None and value.shape != shape:
+        raise ValueError(f"{name} must have the shape of height_m {shape}, got {value.shape}")
+    frozen = np.array(value, dtype=np.float32, copy=True, order="C")
+    frozen.setflags(write=False)
+    return frozen
+
+
+@dataclass(frozen=True)
+class TerrainMaps:
+    """Perceived terrain on the planning grid (same cells as the problem's GridMaps), for planners
+    that plan by cost rather than on the boolean grids.
+
+    ``height_m``: height above the perceived ground plane [m] (float32, NaN = unknown; world Z
+    when perception's traversability stage did not run, see :meth:`from_scene`).
+    ``slope_deg``: terrain slope [deg] (float32, NaN = unknown).
+    ``cost``: traversal cost per metre of travel relative to flat ground (float32, no NaN):
+    ``1 + TRAVERSAL_COST_WEIGHT * (1 - score)`` on traversable cells, where ``score`` in [0, 1] is
+    perception's traversability margin (1 = flat and smooth, 0 = at the slope / step / roughness
+    limit), so it grows from 1 to 5; ``inf`` on the cells of the obstacle grid (``scene.obstacles``,
+    the depth-aware map); unknown cells that perception did not make obstacles cost 5.
+    A path's cost is the sum over its steps of length [m] x the cost of the cells it crosses.
+    ``cell_size_m`` / ``origin_m``: as :class:`GridMap` (``origin_m`` = centre of cell [0, 0]).
+
+    Built from perception's SceneModel only (:meth:`from_scene`), never from the env's truth.
+    """
+
+    height_m: np.ndarray
+    slope_deg: np.ndarray
+    cost: np.ndarray
+    cell_size_m: float
+    origin_m: tuple[float, float] = (0.0, 0.0)
+
+    def __post_init__(self) -> None:
+        height = _float_grid(self.height_m, "height_m", None)
+        object.__setattr__(self, "height_m", height)
+        object.__setattr__(self, "slope_deg", _float_grid(self.slope_deg, "slope_deg", height.shape))
+        cost = _float_grid(self.cost, "cost", height.shape)
+        if np.isnan(cost).any() or (cost < 1.0).any():
+            raise ValueError("cost must be >= 1 everywhere (inf = not traversable), with no NaN")
+        object.__setattr__(self, "cost", cost)
+        h = self.cell_size_m
+        if isinstance(h, bool) or not isinstance(h, (int, float, np.floating, np.integer)) \
+                or not math.isfinite(float(h)) or float(h) <= 0.0:
+            raise ValueError(f"cell_size_m must be finite and > 0, got {h!r}")
+        object.__setattr__(self, "cell_size_m", float(h))
+        object.__setattr__(self, "origin_m", _finite_pair(self.origin_m, "origin_m"))
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """(rows, cols)."""
+        return int(self.height_m.shape[0]), int(self.height_m.shape[1])
+
+    @classmethod
+    def from_scene(cls, scene: object) -> TerrainMaps:
+        """The terrain maps of a perception result (``stereopath.perception.SceneModel``).
+
+        Height: the traversability stage's height above the ground plane where it ran, else the
+        raw height map. Slope: its slope map (NaN where it did not run). Cost: from its score; the
+        obstacle grid (``scene.obstacles``) is ``inf`` in any case.
+        """
+        grid = scene.grid  # type: ignore[attr-defined]
+        obstacles = np.asarray(scene.obstacles, dtype=bool)  # type: ignore[attr-defined]
+        trav = getattr(scene, "traversability", None)
+        if trav is not None:
+            height = np.asarray(trav.relative_height_m, dtype=np.float32)
+            slope = np.asarray(trav.slope_deg, dtype=np.float32)
+            score = np.clip(np.nan_to_num(np.asarray(trav.score, dtype=np.float32), nan=0.0), 0.0, 1.0)
+            cost = 1.0 + TRAVERSAL_COST_WEIGHT * (1.0 - score)  # NaN score (unknown) -> 0 -> the top cost
+        else:
+            height = np.asarray(scene.height_m, dtype=np.float32)  # type: ignore[attr-defined]
+            slope = np.full(obstacles.shape, np.nan, np.float32)
+            cost = np.ones(obstacles.shape, np.float32)
+        cost = np.where(obstacles, np.float32(np.inf), cost).astype(np.float32)
+        return cls(height_m=height, slope_deg=slope, cost=cost, cell_size_m=grid.cell_size_m,
+                   origin_m=grid.origin_m)
+
+
 @dataclass(frozen=True)
 class PlanProblem:
     """One planning query.  ``map_kind`` selects which map grid planners use.
@@ -169,8 +256,11 @@ class PlanProblem:
     features: Features | None = None
     map_kind: MapKind = "depth-aware"
     outside_is_obstacle: bool = True
+    terrain: TerrainMaps | None = None
 
     def __post_init__(self) -> None:
+        if self.terrain is not None and not isinstance(self.terrain, TerrainMaps):
+            raise ValueError(f"terrain must be a TerrainMaps or None, got {type(self.terrain).__name__}")
         for name in ("stereo_map", "image_map"):
             value = getattr(self, name)
             if value is not None and not isinstance(value, GridMap):
@@ -234,7 +324,24 @@ class PlanResult:
 
 @runtime_checkable
 class Planner(Protocol):
-    """Anything with a ``name`` and ``plan(problem) -> PlanResult``."""
+    """The planner protocol: anything with a ``name`` and ``plan(problem) -> PlanResult``.
+
+    - Construction: the class (or factory) is called with keyword options only
+      (``make_planner(spec, **options)``); the agent adds ``seed=<episode seed>`` when the
+      constructor has a ``seed`` parameter and no ``seed`` / ``rng`` option is given, so a sampling
+      planner draws from ``np.random.default_rng(seed)`` and nothing else (no hidden RNGs).
+    - ``name`` (str): the label of its results (``PlanResult.planner``).
+    - ``plan(problem)``: reads the problem only (its arrays are read-only); returns
+      ``PlanResult`` with world-metre waypoints from start to goal. No path is a result
+      (``success=False`` with a reason, see :func:`failure`), not an exception; an exception is
+      an error row in a benchmark. The map to plan on is ``problem.selected_map`` (boolean,
+      not inflated: keep ``problem.footprint_radius_m`` of clearance, e.g. with
+      ``stereopath.planning.inflate_occupancy``); cost-aware planners use ``problem.terrain``.
+    - Found by spec: a built-in name, an entry point in group ``stereopath.planners``, or
+      ``"module:Class"`` (:mod:`stereopath.planning.registry`).
+
+    Everything a planner sees comes from perception (pixels + calibration), never the env's truth.
+    """
 
     name: str
 

@@ -21,6 +21,7 @@ import numpy as np
 import stereopath  # noqa: F401  (registers StereoPath-v0)
 from stereopath.control.agent import Agent, AgentConfig, AgentStatus
 from stereopath.control.metrics import cross_track_error
+from stereopath.control.registry import DEFAULT_CONTROLLER
 from stereopath.envs.cameras import PinholeCamera
 
 MAP_CHOICES = ("stereo", "image")
@@ -54,11 +55,13 @@ class EpisodeRecord:
 def run_episode(seed: int, planner: str = "image_based", map_kind: str = "stereo", difficulty: str = "default",
                 env_kwargs: dict[str, Any] | None = None, video: bool = False,
                 progress: Callable[[float, str], None] | None = None,
-                track_true_pose: bool = False) -> tuple[dict[str, Any], EpisodeRecord]:
+                track_true_pose: bool = False,
+                controller: str = DEFAULT_CONTROLLER) -> tuple[dict[str, Any], EpisodeRecord]:
     """Run one episode; returns the metrics dict and the record for pictures.
 
-    ``track_true_pose`` (evaluation of the controller alone) feeds the true pose to pure pursuit
-    instead of the EKF estimate; everything else is unchanged.
+    ``planner`` / ``controller``: specs, a built-in name, an entry point or ``"module:Class"``
+    (see :mod:`stereopath.plugins`). ``track_true_pose`` (evaluation of the controller alone) feeds
+    the true pose to the controller instead of the EKF estimate; everything else is unchanged.
     """
     if map_kind not in MAP_CHOICES:
         raise ValueError(f"map_kind={map_kind!r} must be one of {MAP_CHOICES}")
@@ -70,7 +73,7 @@ def run_episode(seed: int, planner: str = "image_based", map_kind: str = "stereo
         obs, info = env.reset(seed=seed)
         ugv = info["ugv"]
         agent = Agent(AgentConfig(planner=planner, map_kind="depth-aware" if map_kind == "stereo" else "depth-blind",
-                                  seed=seed), ugv)
+                                  seed=seed, controller=controller), ugv)
         status = agent.reset(obs, info)
         rec = EpisodeRecord(left=obs["left"], calibration=info["calibration"], agent=agent)
         score = info["score"]
@@ -109,6 +112,7 @@ def run_episode(seed: int, planner: str = "image_based", map_kind: str = "stereo
                     reason = agent.gave_up
                     break
         metrics = _metrics(seed, planner, map_kind, difficulty, score, reason, agent, status, rec, steps)
+        metrics["controller"] = controller
         metrics["wall_s"] = time.perf_counter() - wall0
         return metrics, rec
     finally:

@@ -55,7 +55,7 @@ def _run(path: Trajectory | np.ndarray, *, reference: np.ndarray, noise: SimNois
     done = False
     for _ in range(int(timeout_s / DT)):
         pose = ekf.pose if use_ekf else tuple(sim.pose)
-        cmd = tracker.step(*pose, DT)
+        cmd = tracker.step(pose, DT)
         commands.append(cmd)
         if cmd.done and cmd.v_mps == 0.0 and cmd.omega_radps == 0.0:
             done = True
@@ -160,18 +160,18 @@ def test_speed_is_regulated_by_curvature_and_on_approach() -> None:
 def test_done_latches_and_stops() -> None:
     traj = smooth_path(np.array([[0.0, 0.0], [4.0, 0.0]]))
     tracker = RegulatedPurePursuit(traj)
-    cmd = tracker.step(4.0, 0.01, 0.0, DT)
+    cmd = tracker.step((4.0, 0.01, 0.0), DT)
     assert cmd.done is False  # at the goal, but the progress must reach the end first
     tracker.reset()
     x = 0.0
     for _ in range(400):
-        cmd = tracker.step(x, 0.0, 0.0, DT)
+        cmd = tracker.step((x, 0.0, 0.0), DT)
         x += cmd.v_mps * DT
         if cmd.done:
             break
     assert cmd.done and abs(x - 4.0) <= 0.05
     for _ in range(3):
-        cmd = tracker.step(x, 0.0, 0.0, DT)
+        cmd = tracker.step((x, 0.0, 0.0), DT)
     assert cmd.done and cmd.v_mps == 0.0 and cmd.omega_radps == 0.0
 
 
@@ -182,9 +182,9 @@ def test_bad_input_raises() -> None:
         PurePursuitConfig(min_lookahead_m=0.5, max_lookahead_m=0.2)
     tracker = RegulatedPurePursuit(np.array([[0.0, 0.0], [1.0, 0.0]]))
     with pytest.raises(ValueError, match="dt_s"):
-        tracker.step(0.0, 0.0, 0.0, 0.0)
+        tracker.step((0.0, 0.0, 0.0), 0.0)
     with pytest.raises(ValueError, match="yaw_rad"):
-        tracker.step(0.0, 0.0, float("nan"), DT)
+        tracker.step((0.0, 0.0, float("nan")), DT)
 
 
 def test_cross_track_error_against_brute_force() -> None:
