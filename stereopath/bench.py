@@ -10,8 +10,14 @@ memory) is retried once, then recorded the same way.
 
 The episode function is injectable (``episode_fn``): a picklable callable or a ``"module:function"``
 string with the signature of :func:`stereopath.episode.run_episode`; it returns
-``(metrics, record)``. The record is optional: when it carries the plan and the driven trace, they
-are saved as ``DIR/paths/.../*.npz`` for the report's path figures.
+``(metrics, record)``. It gets ``controller=`` only for a job whose controller is not the default.
+The record is optional: when it carries the plan and the driven trace, they are saved as
+``DIR/paths/.../*.npz`` for the report's path figures.
+
+Planners and controllers may be plug-ins (``"module:Class"``, see :mod:`stereopath.plugins`): the
+directories in ``import_paths`` (the CLI passes the current directory) are put on ``sys.path`` in
+every worker before the job runs (spawned pool workers also inherit the parent's ``sys.path``; Ray
+workers need them passed). A rerun retries the error rows unless ``keep_errors``.
 
 Rows depend only on the job (episodes are seeded), so the same command gives the same rows on any
 run, apart from :data:`TIMING_FIELDS`. The CSV's row order follows completion; readers sort.
@@ -40,12 +46,14 @@ from typing import Any
 
 CSV_NAME = "episodes.csv"
 #: columns a sweep adds to the episode's METRIC_FIELDS
-EXTRA_FIELDS = ("settings", "error", "job_wall_s", "finished_at")
+EXTRA_FIELDS = ("settings", "controller", "error", "job_wall_s", "finished_at")
 #: columns that measure compute or clock time: they differ between runs of the same job
 TIMING_FIELDS = ("perception_s", "planning_s", "smoothing_s", "wall_s", "job_wall_s", "finished_at")
 #: what identifies a row (resume skips a job whose key is already in the CSV)
-KEY_FIELDS = ("seed", "planner", "map", "difficulty", "settings")
+KEY_FIELDS = ("seed", "planner", "map", "difficulty", "settings", "controller")
 DEFAULT_EPISODE_FN = "stereopath.episode:run_episode"
+#: the controller of a job that names none (rows of CSVs without a controller column are this one)
+DEFAULT_CONTROLLER = "pure_pursuit"
 BACKENDS = ("local", "ray")
 #: Ray retries a task whose worker died this many times minus one, then it is a failed row
 MAX_WORKER_DEATHS = 2
@@ -56,17 +64,20 @@ EpisodeFn = Callable[..., tuple[dict[str, Any], Any]]
 # --- jobs -------------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class Job:
-    """One episode of a sweep. ``settings`` is the canonical JSON of the env overrides."""
+    """One episode of a sweep. ``settings`` is the canonical JSON of the env overrides; ``planner``
+    and ``controller`` are specs (built-in names, entry points or ``module:Class``)."""
 
     seed: int
     planner: str
     map_kind: str
     difficulty: str
     settings: str = "{}"
+    controller: str = DEFAULT_CONTROLLER
 
     @property
-    def key(self) -> tuple[str, str, str, str, str]:
-        return (str(int(self.seed)), self.planner, self.map_kind, self.difficulty, self.settings)
+    def key(self) -> tuple[str, str, str, str, str, str]:
+        return (str(int(self.seed)), self.planner, self.map_kind, self.difficulty, self.settings,
+                self.controller or DEFAULT_CONTROLLER)
 
     def env_kwargs(self) -> dict[str, Any]:
         return {k: tuple(v) if isinstance(v, list) else v for k, v in json.loads(self.settings).items()}
@@ -74,7 +85,15 @@ class Job:
     @property
     def slug(self) -> str:
         """A file-name-safe id of the job (used for its paths .npz)."""
-        return f"seed{int(self.seed)}_{self.planner}_{self.map_kind}"
+        slug = f"seed{int(self.seed)}_{_safe(self.planner)}_{self.map_kind}"
+        if (self.controller or DEFAULT_CONTROLLER) != DEFAULT_CONTROLLER:
+            slug += f"_ctl-{_safe(self.controller)}"
+        return slug
+
+
+def _safe(spec: str) -> str:
+    """A spec as a file-name part: ``mymod:MyPlanner`` -> ``mymod-MyPlanner`` (built-in names unchanged)."""
+    return "".join(ch if ch.isalnum() or ch in "_.-" else "-" for ch in spec)
 
 
 def settings_slug(settings: str) -> str:
@@ -84,9 +103,9 @@ def settings_slug(settings: str) -> str:
     return "s" + hashlib.sha1(settings.encode()).hexdigest()[:10]
 
 
-def row_key(row: dict[str, Any]) -> tuple[str, str, str, str, str]:
+def row_key(row: dict[str, Any]) -> tuple[str, str, str, str, str, str]:
     return (str(int(float(row["seed"]))), str(row["planner"]), str(row["map"]), str(row["difficulty"]),
-            str(row.get("settings") or "{}"))
+            str(row.get("settings") or "{}"), str(row.get("controller") or DEFAULT_CONTROLLER))
 
 
 def parse_seeds(text: str) -> list[int]:
@@ -145,8 +164,10 @@ def canonical_settings(difficulty: str, settings: dict[str, Any] | None) -> str:
 
 
 def make_jobs(planners: Sequence[str], maps: Sequence[str], seeds: Iterable[int], difficulties: Sequence[str],
-              settings: Sequence[dict[str, Any]] = ({},), validate: bool = True) -> list[Job]:
-    """Every combination, seed-major (so an interrupted sweep has whole seeds), without duplicates."""
+              settings: Sequence[dict[str, Any]] = ({},), validate: bool = True,
+              controller: str = DEFAULT_CONTROLLER) -> list[Job]:
+    """Every combination, seed-major (so an interrupted sweep has whole seeds), without duplicates;
+    every job with ``controller``."""
     seeds = list(seeds)
     jobs: list[Job] = []
     seen: set[tuple[str, ...]] = set()
@@ -158,7 +179,7 @@ def make_jobs(planners: Sequence[str], maps: Sequence[str], seeds: Iterable[int]
             for seed in seeds:
                 for planner in planners:
                     for map_kind in maps:
-                        job = Job(int(seed), planner, map_kind, difficulty, s)
+                        job = Job(int(seed), planner, map_kind, difficulty, s, controller)
                         if job.key not in seen:
                             seen.add(job.key)
                             jobs.append(job)
@@ -235,6 +256,11 @@ class CsvAppender:
 
     def close(self) -> None:
         self._fh.close()
+
+
+def count_errors(csv_path: Path) -> int:
+    """How many rows of an episodes.csv are error rows (an episode that raised or whose worker died)."""
+    return sum(1 for r in read_rows(csv_path) if r.get("error"))
 
 
 def rewrite_without_failures(csv_path: Path) -> int:
@@ -319,14 +345,22 @@ def extract_paths(record: Any) -> dict[str, Any] | None:
     }
 
 
-def execute_job(job: Job, episode_fn: EpisodeFn | str | None = None,
-                want_paths: bool = True) -> tuple[dict[str, Any], dict[str, Any] | None]:
-    """Run one job (in a worker); never raises: an exception becomes a failed row."""
+def execute_job(job: Job, episode_fn: EpisodeFn | str | None = None, want_paths: bool = True,
+                import_paths: Sequence[str] | None = None) -> tuple[dict[str, Any], dict[str, Any] | None]:
+    """Run one job (in a worker); never raises: an exception becomes a failed row.
+
+    ``import_paths``: directories put on ``sys.path`` first (where plug-in modules live)."""
+    from stereopath.plugins import add_import_paths
+
     t0 = time.perf_counter()
     paths = None
     try:
+        add_import_paths(list(import_paths or ()))
         fn = resolve_episode_fn(episode_fn)
-        metrics, record = fn(job.seed, job.planner, job.map_kind, job.difficulty, env_kwargs=job.env_kwargs())
+        controller = job.controller or DEFAULT_CONTROLLER
+        extra = {} if controller == DEFAULT_CONTROLLER else {"controller": controller}
+        metrics, record = fn(job.seed, job.planner, job.map_kind, job.difficulty, env_kwargs=job.env_kwargs(),
+                             **extra)
         row = dict(metrics)
         row["error"] = ""
         if want_paths:
@@ -334,7 +368,7 @@ def execute_job(job: Job, episode_fn: EpisodeFn | str | None = None,
     except Exception as exc:  # the sweep goes on; the row says what happened
         row = failed_row(job, _error_text(exc))
     row.update(seed=int(job.seed), planner=job.planner, map=job.map_kind, difficulty=job.difficulty,
-               settings=job.settings)
+               settings=job.settings, controller=job.controller or DEFAULT_CONTROLLER)
     row["job_wall_s"] = time.perf_counter() - t0
     row["finished_at"] = time.strftime("%Y-%m-%dT%H:%M:%S", time.gmtime())
     return row, paths
@@ -410,12 +444,13 @@ class _Lock:
 
 def run_sweep(jobs: Sequence[Job], out_dir: Path | str, *, episode_fn: EpisodeFn | str | None = None,
               workers: int | None = None, backend: str = "local", ray_address: str | None = None,
-              save_paths: bool = True, retry_failed: bool = False,
+              save_paths: bool = True, keep_errors: bool = False, import_paths: Sequence[str] | None = None,
               progress: Callable[[SweepProgress], None] | None = None) -> SweepResult:
     """Run the jobs not yet in ``out_dir/episodes.csv`` and append a row for each as it finishes.
 
     ``workers``: processes (local) or concurrent tasks (ray); None = all cores; 0 = run serially in
-    this process (debugging). ``retry_failed`` first drops the CSV's failed rows so they run again.
+    this process (debugging). The CSV's error rows are dropped first so they run again, unless
+    ``keep_errors``. ``import_paths``: directories every worker puts on ``sys.path`` (plug-ins).
     """
     if backend not in BACKENDS:
         raise ValueError(f"--backend: {backend!r} is not one of {BACKENDS}")
@@ -427,7 +462,7 @@ def run_sweep(jobs: Sequence[Job], out_dir: Path | str, *, episode_fn: EpisodeFn
     fields = csv_fields()
     t0 = time.perf_counter()
     with _Lock(out):
-        if retry_failed:
+        if not keep_errors:
             rewrite_without_failures(csv_path)
         appender = CsvAppender(csv_path, fields)
         try:
@@ -455,14 +490,15 @@ def run_sweep(jobs: Sequence[Job], out_dir: Path | str, *, episode_fn: EpisodeFn
                     progress(state)
 
             n = (os.cpu_count() or 1) if workers is None else workers
+            paths_in = tuple(import_paths or ())
             if todo:
                 if backend == "ray":
-                    _run_ray(todo, episode_fn, max(1, n), ray_address, save_paths, finish)
+                    _run_ray(todo, episode_fn, max(1, n), ray_address, save_paths, finish, paths_in)
                 elif n == 0:
                     for job in todo:
-                        finish(job, *execute_job(job, episode_fn, save_paths))
+                        finish(job, *execute_job(job, episode_fn, save_paths, paths_in))
                 else:
-                    _run_pool(todo, episode_fn, min(n, len(todo)), save_paths, out / ".running", finish)
+                    _run_pool(todo, episode_fn, min(n, len(todo)), save_paths, out / ".running", finish, paths_in)
         finally:
             appender.close()
     return SweepResult(csv_path, len(unique), state.skipped, state.done, state.failed, time.perf_counter() - t0)
@@ -479,19 +515,20 @@ def _quiet_worker() -> None:
         pass
 
 
-def _pool_execute(job: Job, episode_fn: EpisodeFn | str | None, want_paths: bool,
-                  marker: str) -> tuple[dict[str, Any], dict[str, Any] | None]:
+def _pool_execute(job: Job, episode_fn: EpisodeFn | str | None, want_paths: bool, marker: str,
+                  import_paths: tuple[str, ...] = ()) -> tuple[dict[str, Any], dict[str, Any] | None]:
     """:func:`execute_job` with a marker file that exists while the job runs (to find, when a
     worker process dies, which jobs were running)."""
     Path(marker).touch()
     try:
-        return execute_job(job, episode_fn, want_paths)
+        return execute_job(job, episode_fn, want_paths, import_paths)
     finally:
         Path(marker).unlink(missing_ok=True)
 
 
 def _run_pool(todo: list[Job], episode_fn: EpisodeFn | str | None, workers: int, want_paths: bool,
-              marker_dir: Path, finish: Callable[[Job, dict[str, Any], dict[str, Any] | None], None]) -> None:
+              marker_dir: Path, finish: Callable[[Job, dict[str, Any], dict[str, Any] | None], None],
+              import_paths: tuple[str, ...] = ()) -> None:
     """A spawn-context process pool. When a worker process dies the pool breaks: the jobs that were
     running then are run again one at a time, each in a pool of its own; a job whose worker dies
     there too is a failed row; the rest of the sweep goes on in a new pool."""
@@ -513,7 +550,8 @@ def _run_pool(todo: list[Job], episode_fn: EpisodeFn | str | None, workers: int,
             stale.unlink(missing_ok=True)
         pool = ProcessPoolExecutor(max_workers=n_workers, mp_context=ctx, initializer=_quiet_worker)
         futures: dict[Future, Job] = {
-            pool.submit(_pool_execute, job, episode_fn, want_paths, str(marker(job))): job for job in batch}
+            pool.submit(_pool_execute, job, episode_fn, want_paths, str(marker(job)), import_paths): job
+            for job in batch}
         left = {job.key for job in batch}
         broken = False
         try:
@@ -556,12 +594,16 @@ def _run_pool(todo: list[Job], episode_fn: EpisodeFn | str | None, workers: int,
 
 def _key_cols(job: Job) -> dict[str, Any]:
     return {"seed": int(job.seed), "planner": job.planner, "map": job.map_kind, "difficulty": job.difficulty,
-            "settings": job.settings, "finished_at": time.strftime("%Y-%m-%dT%H:%M:%S", time.gmtime())}
+            "settings": job.settings, "controller": job.controller or DEFAULT_CONTROLLER,
+            "finished_at": time.strftime("%Y-%m-%dT%H:%M:%S", time.gmtime())}
 
 
 def _run_ray(todo: list[Job], episode_fn: EpisodeFn | str | None, workers: int, address: str | None,
-             want_paths: bool, finish: Callable[[Job, dict[str, Any], dict[str, Any] | None], None]) -> None:
-    """The same jobs as Ray tasks (one CPU each, at most ``workers`` in flight)."""
+             want_paths: bool, finish: Callable[[Job, dict[str, Any], dict[str, Any] | None], None],
+             import_paths: tuple[str, ...] = ()) -> None:
+    """The same jobs as Ray tasks (one CPU each, at most ``workers`` in flight). ``import_paths`` go
+    with every task (a Ray worker does not inherit this process's ``sys.path``); on a remote cluster
+    they must exist there too (or ship the plug-in with Ray's ``runtime_env``)."""
     try:
         import ray
     except ImportError:
@@ -577,7 +619,7 @@ def _run_ray(todo: list[Job], episode_fn: EpisodeFn | str | None, workers: int, 
     while queue or in_flight:
         while queue and len(in_flight) < workers:
             job = queue.pop(0)
-            in_flight[task.remote(job, episode_fn, want_paths)] = job
+            in_flight[task.remote(job, episode_fn, want_paths, import_paths)] = job
         ready, _ = ray.wait(list(in_flight), num_returns=1)
         for ref in ready:
             job = in_flight.pop(ref)

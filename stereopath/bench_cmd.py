@@ -37,8 +37,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         "and DIR/*.png. --paper runs the paper's four scenes and prints its Tables I-IV beside ours.",
     )
     p.add_argument("--planners", default=None,
-                   help=f"comma-separated planner names (default {DEFAULT_PLANNERS}; 'all' = every available one, "
-                   "OMPL ones included when installed)")
+                   help=f"comma-separated planners (default {DEFAULT_PLANNERS}; 'all' = every available one, "
+                   "OMPL ones included when installed, and entry points of group stereopath.planners): names, "
+                   "entry points or module:Class (the current directory is importable)")
+    p.add_argument("--controller", default="pure_pursuit", metavar="CONTROLLER",
+                   help="path tracker of every episode: pure_pursuit (regulated pure pursuit, default), an entry "
+                   "point of group stereopath.controllers, or module:Class")
     p.add_argument("--maps", default=None, help=f"comma-separated maps: stereo, image (default {DEFAULT_MAPS})")
     p.add_argument("--seeds", default=None, help=f"seeds, e.g. 0-49 or 0,3,7-9 (default {DEFAULT_SEEDS})")
     p.add_argument("--difficulty", default=None,
@@ -61,7 +65,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--out", type=Path, required=True, help="output directory (created if missing)")
     p.add_argument("--figure-seeds", type=int, default=3,
                    help="draw the paths of all planners for this many seeds (default 3; 0 = none)")
-    p.add_argument("--retry-failed", action="store_true", help="drop the CSV's failed (error) rows and run them again")
+    p.add_argument("--keep-errors", action="store_true",
+                   help="keep the CSV's error rows (an episode that raised or whose worker died) instead of running "
+                   "them again (the default reruns them)")
     p.add_argument("--report-only", action="store_true", help="only rewrite summary.md and the plots from the CSV")
     p.add_argument("--no-paths", action="store_true", help="do not save per-episode paths (DIR/paths/*.npz)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -146,6 +152,7 @@ def run(args: argparse.Namespace) -> int:
 
     spec = _build(args, parser)
     jobs = spec.pop("jobs")
+    import_paths = spec.pop("import_paths")  # machine-specific: not for sweep.json
     out.mkdir(parents=True, exist_ok=True)
     previous = report.read_spec(out)
     _merge_spec(previous, spec)
@@ -157,7 +164,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         result = bench.run_sweep(jobs, out, episode_fn=args.episode_fn, workers=args.workers, backend=args.backend,
                                  ray_address=args.ray_address, save_paths=not args.no_paths,
-                                 retry_failed=args.retry_failed, progress=progress)
+                                 keep_errors=args.keep_errors, import_paths=import_paths, progress=progress)
     except KeyboardInterrupt:
         sys.stderr.write(f"\nbench: interrupted; every finished episode is in {out / bench.CSV_NAME}. "
                          "Run the same command again to resume.\n")
@@ -173,6 +180,12 @@ def run(args: argparse.Namespace) -> int:
     if args.paper:
         print()
         print((out / "paper.md").read_text())
+    n_err = bench.count_errors(out / bench.CSV_NAME)
+    if n_err:  # the exit status tells the truth: error rows are not results
+        sys.stderr.write(f"bench: {n_err} episode(s) in {out / bench.CSV_NAME} ended in an error (see the "
+                         "\"Failed episodes\" section of summary.md); exit status 1. Fix the cause and run the "
+                         "same command again: error rows are rerun (unless --keep-errors).\n")
+        return 1
     return 0
 
 
@@ -180,8 +193,9 @@ def _build(args: argparse.Namespace, parser: argparse.ArgumentParser) -> dict[st
     from stereopath import bench
     from stereopath.envs.config import DIFFICULTIES, preset
     from stereopath.episode import MAP_CHOICES
-    from stereopath.episode_cmd import parse_overrides
+    from stereopath.episode_cmd import parse_overrides, validate_plugins
     from stereopath.planning.registry import available_planners
+    from stereopath.plugins import ensure_cwd_importable
 
     if args.backend not in bench.BACKENDS:
         parser.error(f"--backend: {args.backend!r} is not one of {', '.join(bench.BACKENDS)}")
@@ -192,12 +206,19 @@ def _build(args: argparse.Namespace, parser: argparse.ArgumentParser) -> dict[st
     known = available_planners()
     planners_text = args.planners or (PAPER_PLANNERS if args.paper else DEFAULT_PLANNERS)
     planners = list(known) if planners_text.strip() == "all" else _split(planners_text)
-    if args.episode_fn is None:
-        bad = [p for p in planners if p not in known]
-        if bad:
-            parser.error(f"--planners: unknown planner(s) {', '.join(bad)}; available: {', '.join(known)}")
     if not planners:
         parser.error("--planners: no planner given")
+    cwd = ensure_cwd_importable()  # module:Class and --episode-fn modules in the current directory
+    if args.episode_fn is None:  # a custom episode function reads the planner names its own way
+        validate_plugins("bench", planners, args.controller)
+    else:
+        try:
+            bench.resolve_episode_fn(args.episode_fn)
+        except Exception as err:  # a module that fails to import: a user error, before any episode
+            msg = " ".join(f"{type(err).__name__}: {err}".split())
+            sys.stderr.write(f"stereopath bench: error: --episode-fn: {args.episode_fn!r} failed to load: {msg}\n")
+            raise SystemExit(2) from None
+    _check_one_controller(args.out, args.controller)
     maps = _split(args.maps or (PAPER_MAPS if args.paper else DEFAULT_MAPS))
     bad = [m for m in maps if m not in MAP_CHOICES]
     if bad or not maps:
@@ -253,13 +274,27 @@ def _build(args: argparse.Namespace, parser: argparse.ArgumentParser) -> dict[st
                 if c not in [pt[1] for pt in curve]:
                     curve.append([v, c])
                 variants.append(s)
-        d_jobs = bench.make_jobs(planners, maps, seeds, [difficulty], variants)
+        d_jobs = bench.make_jobs(planners, maps, seeds, [difficulty], variants, controller=args.controller)
         all_settings.update(j.settings for j in d_jobs)
         jobs += d_jobs
     command = _command_line(args, planners, maps, difficulties)
     return {"jobs": jobs, "planners": planners, "maps": maps, "seeds": seeds, "difficulties": difficulties,
             "base_settings": base_settings, "curves": curves, "n_settings": len(all_settings), "command": command,
-            "machine": _machine(args), "code_version": _code_version()}
+            "machine": _machine(args), "code_version": _code_version(), "controller": args.controller,
+            "import_paths": [cwd]}
+
+
+def _check_one_controller(out: Path, controller: str) -> None:
+    """One controller per output directory: the summary groups rows by planner and map, so rows of
+    another controller in DIR would be mixed into this sweep's figures. A user error (exit 2)."""
+    from stereopath import bench
+
+    present = {r.get("controller") or bench.DEFAULT_CONTROLLER for r in bench.read_rows(out / bench.CSV_NAME)}
+    other = sorted(present - {controller})
+    if other:
+        sys.stderr.write(f"stereopath bench: error: --controller: {out / bench.CSV_NAME} holds episodes of the "
+                         f"controller {', '.join(other)}, not {controller}; use another --out\n")
+        raise SystemExit(2)
 
 
 def _machine(args: argparse.Namespace) -> str:
@@ -300,6 +335,8 @@ def _command_line(args: argparse.Namespace, planners: list[str], maps: list[str]
         parts.append("--robustness")
     if args.backend != "local":
         parts += ["--backend", args.backend]
+    if args.controller != "pure_pursuit":
+        parts += ["--controller", args.controller]
     if args.episode_fn:
         parts += ["--episode-fn", args.episode_fn]
     parts += ["--out", str(args.out)]

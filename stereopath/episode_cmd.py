@@ -19,8 +19,13 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         "segment endpoints, plan, smoothed trajectory, driven trace) and DIR/trajectory.png (speed and heading).",
     )
     p.add_argument("--seed", type=int, required=True, help="episode seed (reset(seed=...)); same seed, same run")
-    p.add_argument("--planner", default="image_based", choices=available_planners(),
-                   help="planner name (default: image_based, the paper's algorithm with a clearance check)")
+    p.add_argument("--planner", default="image_based", metavar="PLANNER",
+                   help="planner: a name (" + ", ".join(available_planners()) + "; default image_based, the "
+                   "paper's algorithm with a clearance check), an entry point of group stereopath.planners, or "
+                   "module:Class (the current directory is importable)")
+    p.add_argument("--controller", default="pure_pursuit", metavar="CONTROLLER",
+                   help="path tracker: pure_pursuit (regulated pure pursuit, default), an entry point of group "
+                   "stereopath.controllers, or module:Class")
     p.add_argument("--map", dest="map_kind", default="stereo", choices=("stereo", "image"),
                    help="stereo = depth-aware traversability map; image = the paper's depth-blind single-image map")
     p.add_argument("--difficulty", default="default", choices=DIFFICULTIES, help="scene preset")
@@ -46,18 +51,41 @@ def parse_overrides(items: list[str]) -> dict:
     return out
 
 
+def validate_plugins(command: str, planners: list[str], controller: str | None) -> None:
+    """Resolve (import) the planner and controller specs before any episode starts, with the current
+    directory importable as ``python -m`` has it. A bad spec is a user error: one line on stderr
+    naming the option and the value, then exit status 2."""
+    from stereopath.control.registry import resolve_controller
+    from stereopath.planning.registry import resolve_planner
+    from stereopath.plugins import PluginError, ensure_cwd_importable
+
+    ensure_cwd_importable()
+    checks = [(f"--planner{'s' if command == 'bench' else ''}", p, resolve_planner) for p in planners]
+    if controller is not None:
+        checks.append(("--controller", controller, resolve_controller))
+    for option, spec, resolve in checks:
+        try:
+            resolve(spec)
+        except PluginError as err:
+            sys.stderr.write(f"stereopath {command}: error: {option}: {err}\n")
+            raise SystemExit(2) from None
+
+
 def run(args: argparse.Namespace) -> int:
     from stereopath.episode import run_episode, write_outputs
+
+    validate_plugins("episode", [args.planner], args.controller)
 
     def progress(frac: float, text: str) -> None:
         bar = "#" * int(30 * min(frac, 1.0))
         sys.stderr.write(f"\r[{bar:<30s}] {text}   ")
         sys.stderr.flush()
 
-    sys.stderr.write(f"episode seed={args.seed} planner={args.planner} map={args.map_kind} "
-                     f"difficulty={args.difficulty}: perceiving and planning...\n")
+    sys.stderr.write(f"episode seed={args.seed} planner={args.planner} controller={args.controller} "
+                     f"map={args.map_kind} difficulty={args.difficulty}: perceiving and planning...\n")
     metrics, rec = run_episode(args.seed, args.planner, args.map_kind, args.difficulty,
-                               env_kwargs=parse_overrides(args.overrides), video=args.video, progress=progress)
+                               env_kwargs=parse_overrides(args.overrides), video=args.video, progress=progress,
+                               controller=args.controller)
     sys.stderr.write("\n")
     paths = write_outputs(metrics, rec, args.out, video=args.video)
     keys = ("success", "reason", "time_s", "path_length_m", "optimal_length_m", "barn_score", "collisions",

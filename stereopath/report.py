@@ -174,6 +174,10 @@ def summary_markdown(rows: Sequence[dict[str, Any]], spec: dict[str, Any] | None
     """summary.md as text (deterministic for the same rows, timing statistics aside)."""
     lines = ["# StereoPath benchmark summary", ""]
     n_err = sum(1 for r in rows if r["error"])
+    if n_err:
+        lines += [f"**{n_err} of {len(rows)} episodes ended in an error, not a result** (see \"Failed episodes "
+                  "(errors)\" below); `stereopath bench` exits with status 1. Run the same command again to "
+                  "rerun them (`--keep-errors` keeps them).", ""]
     lines.append(f"{len(rows)} episodes ({n_err} failed with an error) from `{CSV_NAME}`.")
     if spec and spec.get("command"):
         lines.append(f"Command: `{spec['command']}`")

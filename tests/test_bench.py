@@ -192,9 +192,9 @@ def test_resume_skips_done_rows_and_rows_are_deterministic(pooled_sweep, tmp_pat
     # first a part (in this process), then everything (pooled): the rest only runs
     first = bench.run_sweep(jobs[:5], tmp_path, episode_fn=fake_episode, workers=0)
     assert first.ran == 5
-    second = bench.run_sweep(jobs, tmp_path, episode_fn=FAKE, workers=2)
+    second = bench.run_sweep(jobs, tmp_path, episode_fn=FAKE, workers=2, keep_errors=True)
     assert (second.skipped, second.ran) == (5, 13)
-    third = bench.run_sweep(jobs, tmp_path, episode_fn=FAKE, workers=2)
+    third = bench.run_sweep(jobs, tmp_path, episode_fn=FAKE, workers=2, keep_errors=True)
     assert (third.skipped, third.ran) == (18, 0)
     rows = _rows(tmp_path)
     assert len(rows) == 18 and len({bench.row_key(r) for r in rows}) == 18
@@ -207,10 +207,12 @@ def test_resume_skips_done_rows_and_rows_are_deterministic(pooled_sweep, tmp_pat
     assert differing and differing <= set(bench.TIMING_FIELDS)
 
 
-def test_retry_failed_reruns_only_error_rows(tmp_path: Path) -> None:
+def test_rerun_retries_only_error_rows_unless_kept(tmp_path: Path) -> None:
     jobs = bench.make_jobs(["astar", "boom"], ["stereo"], [0, 1], ["default"])
     bench.run_sweep(jobs, tmp_path, episode_fn=fake_episode, workers=0)
-    again = bench.run_sweep(jobs, tmp_path, episode_fn=fake_episode, workers=0, retry_failed=True)
+    kept = bench.run_sweep(jobs, tmp_path, episode_fn=fake_episode, workers=0, keep_errors=True)
+    assert (kept.skipped, kept.ran, kept.failed) == (4, 0, 0)
+    again = bench.run_sweep(jobs, tmp_path, episode_fn=fake_episode, workers=0)
     assert (again.skipped, again.ran, again.failed) == (2, 2, 2)
     assert len(_rows(tmp_path)) == 4
 
