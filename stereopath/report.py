@@ -376,7 +376,7 @@ def plot_paths(out_dir: Path, rows: Sequence[dict[str, Any]], difficulty: str, s
                seed: int) -> Path | None:
     """All planners' plans (dashed) and driven traces (solid) over the drone's left image of one
     seed, one panel per map; the true hills (green), pits (red) and boxes (blue) outlined."""
-    from stereopath.bench import paths_file
+    from stereopath.bench import DEFAULT_CONTROLLER, paths_file
     from stereopath.episode import left_camera
 
     sfile = scene_file(out_dir, difficulty, settings, seed)
@@ -387,7 +387,8 @@ def plot_paths(out_dir: Path, rows: Sequence[dict[str, Any]], difficulty: str, s
     planners = sorted({r["planner"] for r in mine})
     tracks = {}
     for r in mine:
-        f = paths_file(out_dir, Job(seed, r["planner"], r["map"], difficulty, settings))
+        f = paths_file(out_dir, Job(seed, r["planner"], r["map"], difficulty, settings,
+                                    r.get("controller") or DEFAULT_CONTROLLER))
         if f.exists():
             with np.load(f) as z:
                 tracks[(r["planner"], r["map"])] = {k: z[k] for k in z.files}

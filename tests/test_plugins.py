@@ -346,3 +346,4 @@ def test_examples_run_through_episode_and_bench(plugin_dir: Path, tmp_path: Path
         assert r["error"] == "" and r["controller"] == "carrot" and r["success"] == "True", r
     assert "cost_planner:CostGridPlanner" in (out / "summary.md").read_text()
     assert list((out / "paths").rglob("*cost_planner-CostGridPlanner*ctl-carrot.npz"))
+    assert list(out.glob("paths_default_*seed0.png"))  # the path figure found this controller's paths
