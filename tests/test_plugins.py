@@ -24,11 +24,13 @@ import pytest
 
 from stereopath import bench
 from stereopath.cli import main
+from stereopath.control.agent import Agent, AgentConfig
 from stereopath.control.limits import MotionLimits
 from stereopath.control.protocol import ControlCommand, Controller, TrajectoryProgress, as_command
 from stereopath.control.registry import available_controllers, make_controller, resolve_controller
 from stereopath.control.smoothing import smooth_path
 from stereopath.control.unicycle_sim import SimNoise, UnicycleSim
+from stereopath.episode_cmd import validate_plugins
 from stereopath.planning import GridMap, Planner, PlanProblem, TerrainMaps, inflate_occupancy, make_planner
 from stereopath.planning.registry import available_planners, planner_accepts_seed, resolve_planner
 from stereopath.plugins import PLANNER_GROUP, PluginError
@@ -92,6 +94,12 @@ def test_planner_and_controller_lookup_by_name_entry_point_and_module(plugin_dir
     assert planner_accepts_seed("seeded_mod:Seeded") and planner_accepts_seed("prm")
     assert not planner_accepts_seed("seeded_mod:Forwarding") and not planner_accepts_seed("astar")
     assert not planner_accepts_seed("mine")
+    ugv = {"max_speed_mps": 0.8, "max_accel_mps2": 1.0, "max_jerk_mps3": 4.0, "max_yaw_rate_radps": 1.0}
+    assert Agent(AgentConfig(planner="seeded_mod:Seeded", seed=7), ugv)._planner_options() == {"seed": 7}
+    assert Agent(AgentConfig(planner="seeded_mod:Seeded", seed=7, planner_options=(("seed", 3),)),
+                 ugv)._planner_options() == {"seed": 3}
+    assert Agent(AgentConfig(planner="mine", seed=7), ugv)._planner_options() == {}
+    validate_plugins("bench", ["astar", "mine", "cost_planner:CostGridPlanner"], "carrot")  # no SystemExit
 
 
 @pytest.mark.parametrize(("spec", "message"), [
