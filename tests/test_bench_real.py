@@ -101,6 +101,7 @@ def test_a_planner_that_raises_is_a_failed_row(tmp_path: Path) -> None:
     (row,) = bench.read_rows(tmp_path / bench.CSV_NAME)
     assert result.failed == 1
     assert row["success"] == "False"
-    assert row["reason"].startswith("error: ValueError: unknown planner 'no_such_planner'")
-    assert "registry.py" in row["error"]
+    # PluginError is a ValueError; raised where specs are resolved (stereopath/plugins.py)
+    assert row["reason"].startswith("error: PluginError: unknown planner 'no_such_planner'")
+    assert "plugins.py" in row["error"]
     assert math.isfinite(float(row["job_wall_s"]))
