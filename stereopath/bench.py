@@ -239,6 +239,9 @@ class CsvAppender:
         if not data:
             return
         header = next(csv.reader(io.StringIO(data.split(b"\n", 1)[0].decode())))
+        if "controller" in self.fields and tuple(header) == tuple(f for f in self.fields if f != "controller"):
+            _add_controller_column(self.path, self.fields)  # a CSV from before controllers were plug-ins
+            return
         if tuple(header) != self.fields:
             raise ValueError(
                 f"{self.path} has the columns {header}, not this version's {list(self.fields)}; "
@@ -256,6 +259,21 @@ class CsvAppender:
 
     def close(self) -> None:
         self._fh.close()
+
+
+def _add_controller_column(csv_path: Path, fields: Sequence[str]) -> None:
+    """Rewrite (atomically) a CSV written before the ``controller`` column existed: its rows ran the
+    default controller, so the column is filled with :data:`DEFAULT_CONTROLLER`."""
+    rows = read_rows(csv_path)
+    tmp = Path(str(csv_path) + ".tmp")
+    with open(tmp, "w", newline="") as fh:
+        writer = csv.writer(fh, lineterminator="\n")
+        writer.writerow(fields)
+        for r in rows:
+            writer.writerow([DEFAULT_CONTROLLER if f == "controller" else r.get(f, "") for f in fields])
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, csv_path)
 
 
 def count_errors(csv_path: Path) -> int:

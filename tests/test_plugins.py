@@ -8,6 +8,7 @@ would (the current directory importable, nothing on PYTHONPATH).
 
 from __future__ import annotations
 
+import csv
 import importlib
 import json
 import math
@@ -300,6 +301,26 @@ def test_bench_exit_status_tells_the_truth(plugin_dir: Path, tmp_path: Path, mon
     with pytest.raises(SystemExit) as exc:
         main([*cmd, "--controller", "carrot"])
     assert exc.value.code == 2 and "use another --out" in capsys.readouterr().err
+
+
+def test_a_csv_from_before_controllers_resumes(tmp_path: Path) -> None:
+    from test_bench import fake_episode
+
+    jobs = bench.make_jobs(["astar"], ["stereo"], [0, 1, 2], ["default"])
+    bench.run_sweep(jobs[:2], tmp_path, episode_fn=fake_episode, workers=0)
+    csv_path = tmp_path / bench.CSV_NAME
+    rows = bench.read_rows(csv_path)
+    old_fields = [f for f in bench.csv_fields() if f != "controller"]
+    with open(csv_path, "w", newline="") as fh:  # the columns of the previous version
+        writer = csv.writer(fh, lineterminator="\n")
+        writer.writerow(old_fields)
+        writer.writerows([r[f] for f in old_fields] for r in rows)
+    again = bench.run_sweep(jobs, tmp_path, episode_fn=fake_episode, workers=0)
+    assert (again.skipped, again.ran) == (2, 1)
+    after = bench.read_rows(csv_path)
+    assert [r["controller"] for r in after] == ["pure_pursuit"] * 3
+    assert [{k: v for k, v in r.items() if k != "controller"} for r in after[:2]] == \
+        [{k: v for k, v in r.items() if k != "controller"} for r in rows]
 
 
 # --- Ray workers import plug-ins from the current directory -----------------------------------------------
