@@ -161,10 +161,11 @@ def _path_cost(problem: PlanProblem, wp: np.ndarray) -> float:
 def test_cost_planner_trades_length_for_cheap_ground(plugin_dir: Path) -> None:
     problem = _rough_band_problem()
     shortest = make_planner("cost_planner:CostGridPlanner", cost_exponent=0.0).plan(problem)
-    by_cost = make_planner("cost_planner:CostGridPlanner").plan(problem)
-    assert shortest.success and by_cost.success
+    by_cost = make_planner("cost_planner:CostGridPlanner", shortcut_tolerance=0.0).plan(problem)
+    default = make_planner("cost_planner:CostGridPlanner").plan(problem)  # legs up to 10 % dearer
+    assert shortest.success and by_cost.success and default.success
     blocked = inflate_occupancy(problem.stereo_map.occupied, 0.15, 0.1, outside_occupied=True)
-    for result in (shortest, by_cost):
+    for result in (shortest, by_cost, default):
         np.testing.assert_allclose(result.waypoints_m[[0, -1]], [[0.5, 2.0], [5.5, 2.0]])
         pts = np.concatenate([np.linspace(a, b, 50) for a, b in zip(result.waypoints_m[:-1],
                                                                      result.waypoints_m[1:], strict=True)])
@@ -172,7 +173,9 @@ def test_cost_planner_trades_length_for_cheap_ground(plugin_dir: Path) -> None:
         assert not blocked[rc[:, 0], rc[:, 1]].any()  # the footprint keeps clear of the walls
     assert shortest.cost_m == pytest.approx(5.0, abs=0.05)  # straight through the band
     assert by_cost.cost_m > shortest.cost_m + 0.5  # around it, longer ...
-    assert _path_cost(problem, by_cost.waypoints_m) < _path_cost(problem, shortest.waypoints_m) - 0.5  # ... cheaper
+    exact = _path_cost(problem, by_cost.waypoints_m)
+    assert exact < _path_cost(problem, shortest.waypoints_m) - 0.5  # ... cheaper
+    assert exact <= _path_cost(problem, default.waypoints_m) <= 1.1 * exact + 0.05
     # the depth-blind map has no terrain to weigh: the straight line again
     blind = make_planner("cost_planner:CostGridPlanner").plan(_rough_band_problem("depth-blind"))
     assert blind.cost_m == pytest.approx(shortest.cost_m, abs=1e-6)

@@ -32,7 +32,7 @@ from stereopath.control.smoothing import Trajectory
 class CarrotController:
     """Follow-the-carrot (see the module docstring)."""
 
-    def __init__(self, trajectory: Trajectory, limits: MotionLimits, carrot_m: float = 0.35,
+    def __init__(self, trajectory: Trajectory, limits: MotionLimits, carrot_m: float = 0.2,
                  k_heading: float = 2.5, min_speed_mps: float = 0.1, goal_tolerance_m: float = 0.05) -> None:
         for name, value, low, high in (("carrot_m", carrot_m, 0.05, 5.0), ("k_heading", k_heading, 0.1, 20.0),
                                        ("min_speed_mps", min_speed_mps, 0.0, 5.0),

@@ -14,8 +14,12 @@ with a ``name`` and ``plan(problem: PlanProblem) -> PlanResult``. This one uses 
   the traversability limit, inf on obstacles) on the depth-aware map; on the depth-blind map the
   paper's single-image grid has no terrain to weigh, so every free cell costs 1;
 - an 8-connected A*: a move of length d between cells of cost c_a and c_b costs
-  d * ((c_a + c_b) / 2) ** cost_exponent. The heuristic (straight-line distance) is admissible
-  because every cost is >= 1, so the path is the cheapest one on the grid.
+  d * (c_a ** e + c_b ** e) / 2 with e = ``cost_exponent``. The heuristic (straight-line distance)
+  is admissible because every cost is >= 1, so the path is the cheapest one on the grid;
+- then string pulling: the staircase of grid moves becomes a few straight legs, each through free
+  cells and at most ``shortcut_tolerance`` (10 %) dearer than the grid path it replaces (measured on
+  the default scenes: 0.02 left twice as many way-points on seed 2, and the drive took 31 s instead
+  of 12 s; smoothing slows down at every corner).
 
 ``cost_exponent = 0`` makes it a shortest-path planner on the inflated grid (every move costs its
 length); the default 1 trades length for flatter ground.
@@ -38,11 +42,14 @@ _MOVES = [(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)]
 class CostGridPlanner:
     """A* on the traversal-cost grid (see the module docstring)."""
 
-    def __init__(self, cost_exponent: float = 1.0, name: str = "cost_planner") -> None:
-        if isinstance(cost_exponent, bool) or not isinstance(cost_exponent, (int, float)) \
-                or not 0.0 <= cost_exponent <= 4.0:
-            raise ValueError(f"cost_exponent must be a number in [0, 4], got {cost_exponent!r}")
+    def __init__(self, cost_exponent: float = 1.0, shortcut_tolerance: float = 0.1,
+                 name: str = "cost_planner") -> None:
+        for label, value, high in (("cost_exponent", cost_exponent, 4.0), ("shortcut_tolerance", shortcut_tolerance,
+                                                                              1.0)):
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0.0 <= value <= high:
+                raise ValueError(f"{label} must be a number in [0, {high}], got {value!r}")
         self.cost_exponent = float(cost_exponent)
+        self.shortcut_tolerance = float(shortcut_tolerance)
         self.name = name
 
     def plan(self, problem: PlanProblem) -> PlanResult:
@@ -74,10 +81,12 @@ class CostGridPlanner:
         if cells is None:
             return failure(self.name, "no_path: the goal is not reachable on the inflated map",
                            time.perf_counter() - t0, stats)
-        xy = grid.cell_to_world(np.array(cells, dtype=np.float64))
-        xy[0], xy[-1] = problem.start_xy_m, problem.goal_xy_m
         stats["path_cells"] = float(len(cells))
-        return success(self.name, _drop_collinear(xy), time.perf_counter() - t0, stats)
+        keep = _pull_string(cost, cells, self.shortcut_tolerance)
+        xy = grid.cell_to_world(np.array([cells[k] for k in keep], dtype=np.float64))
+        xy[0], xy[-1] = problem.start_xy_m, problem.goal_xy_m
+        stats["waypoints"] = float(len(keep))
+        return success(self.name, xy, time.perf_counter() - t0, stats)
 
     @staticmethod
     def _search(cost: np.ndarray, start: tuple[int, int],
@@ -112,12 +121,35 @@ class CostGridPlanner:
         return None, expansions
 
 
-def _drop_collinear(xy: np.ndarray) -> np.ndarray:
-    """Keep the ends and the vertices where the direction changes."""
-    if len(xy) <= 2:
-        return xy
-    d = np.diff(xy, axis=0)
-    cross = d[:-1, 0] * d[1:, 1] - d[:-1, 1] * d[1:, 0]
-    dot = np.sum(d[:-1] * d[1:], axis=1)
-    keep = np.concatenate([[True], (np.abs(cross) > 1e-9) | (dot <= 0), [True]])
-    return xy[keep]
+def _segment_cost(cost: np.ndarray, a: tuple[int, int], b: tuple[int, int]) -> float:
+    """Cost of the straight segment between two cell centres (in cells x cost), sampled every 1/4
+    cell; inf when it crosses a blocked cell."""
+    n = max(1, int(math.ceil(4.0 * math.hypot(b[0] - a[0], b[1] - a[1]))))
+    f = np.arange(n + 1) / n
+    r = np.floor(a[0] + f * (b[0] - a[0]) + 0.5).astype(int)
+    c = np.floor(a[1] + f * (b[1] - a[1]) + 0.5).astype(int)
+    values = cost[r, c]
+    if not np.all(np.isfinite(values)):
+        return math.inf
+    length = math.hypot(b[0] - a[0], b[1] - a[1])
+    return float(length * np.mean(0.5 * (values[1:] + values[:-1])))
+
+
+def _pull_string(cost: np.ndarray, cells: list[tuple[int, int]], tolerance: float) -> list[int]:
+    """Indices of the grid path's cells to keep as way-points: from each kept cell, the farthest
+    later cell that a straight segment reaches through free cells at no more than (1 + tolerance)
+    times the grid path's own cost between them. Grid paths are staircases of many short moves;
+    the tracker drives far better along a few long legs, and the cost stays (nearly) the same."""
+    along = [0.0]
+    for u, v in zip(cells[:-1], cells[1:], strict=True):
+        along.append(along[-1] + math.hypot(v[0] - u[0], v[1] - u[1]) * 0.5 * (cost[u] + cost[v]))
+    keep = [0]
+    while keep[-1] < len(cells) - 1:
+        i = keep[-1]
+        best = i + 1
+        for j in range(len(cells) - 1, i + 1, -1):
+            if _segment_cost(cost, cells[i], cells[j]) <= (1.0 + tolerance) * (along[j] - along[i]) + 1e-9:
+                best = j
+                break
+        keep.append(best)
+    return keep
