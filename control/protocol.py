@@ -96,5 +96,5 @@ class TrajectoryProgress:
         hi = int(np.searchsorted(self._arc, self._arc[self._k] + self._window_m, side="right"))
         window = self._pts[self._k : max(hi, self._k + 1)]
         d2 = np.sum((window - np.asarray(xy_m, dtype=np.float64)) ** 2, axis=1)
-        self._k = max(self._k, self._k + int(np.argmin(d2)))
+        self._k += int(np.argmin(d2))  # the window starts at the last progress: never back
         return float(self._arc[-1] - self._arc[self._k])
