@@ -175,6 +175,10 @@ def summary_markdown(rows: Sequence[dict[str, Any]], spec: dict[str, Any] | None
     """summary.md as text (deterministic for the same rows, timing statistics aside)."""
     lines = ["# StereoPath benchmark summary", ""]
     n_err = sum(1 for r in rows if r["error"])
+    if n_err:
+        lines += [f"**{n_err} of {len(rows)} episodes ended in an error, not a result** (see \"Failed episodes "
+                  "(errors)\" below); `stereopath bench` exits with status 1. Run the same command again to "
+                  "rerun them (`--keep-errors` keeps them).", ""]
     lines.append(f"{len(rows)} episodes ({n_err} failed with an error) from `{CSV_NAME}`.")
     if spec and spec.get("command"):
         lines.append(f"Command: `{spec['command']}`")
@@ -375,7 +379,7 @@ def plot_paths(out_dir: Path, rows: Sequence[dict[str, Any]], difficulty: str, s
                seed: int) -> Path | None:
     """All planners' plans (dashed) and driven traces (solid) over the drone's left image of one
     seed, one panel per map; the true hills (green), pits (red) and boxes (blue) outlined."""
-    from stereopath.bench import paths_file
+    from stereopath.bench import DEFAULT_CONTROLLER, paths_file
     from stereopath.episode import left_camera
 
     sfile = scene_file(out_dir, difficulty, settings, seed)
@@ -386,7 +390,8 @@ def plot_paths(out_dir: Path, rows: Sequence[dict[str, Any]], difficulty: str, s
     planners = sorted({r["planner"] for r in mine})
     tracks = {}
     for r in mine:
-        f = paths_file(out_dir, Job(seed, r["planner"], r["map"], difficulty, settings))
+        f = paths_file(out_dir, Job(seed, r["planner"], r["map"], difficulty, settings,
+                                    r.get("controller") or DEFAULT_CONTROLLER))
         if f.exists():
             with np.load(f) as z:
                 tracks[(r["planner"], r["map"])] = {k: z[k] for k in z.files}
