@@ -8,8 +8,13 @@ x axis, disparity d = u_left - u_right = f B / z.
 The calibration is a plain dict (the env's ``info["calibration"]`` or the CLI's CALIB.json) with
 ``fx, fy, cx, cy`` (or ``K``), ``baseline_m`` and optionally ``image_size`` (W, H),
 ``camera_height_m``, ``left_pose`` (4x4 camera-to-world) and a disparity range
-(``min_disparity``, ``num_disparities``). Without ``left_pose`` the left camera is taken to look
-straight down from (-B/2, 0, camera_height_m), the env's rig.
+(``min_disparity``, ``num_disparities``) and ``doffs_px``. Without ``left_pose`` the left camera is taken
+to look straight down from (-B/2, 0, camera_height_m), the env's rig.
+
+``doffs_px`` is Middlebury's principal-point offset cx_right - cx_left of the rectified pair (0 when
+both share one principal point, as in the env, KITTI and OpenCV's ``CALIB_ZERO_DISPARITY``):
+depth is z = f B / (d + doffs). Calibration files in other formats (Middlebury, KITTI, OpenCV
+stereo YAML) are read by :mod:`stereopath.perception.calib_formats`.
 """
 
 from __future__ import annotations
@@ -27,6 +32,8 @@ R_WORLD_FROM_NADIR.setflags(write=False)
 
 
 def _positive(cal: Mapping[str, Any], key: str) -> float:
+    if isinstance(cal[key], bool):
+        raise ValueError(f"calibration {key!r} must be a number, got {cal[key]!r}")
     try:
         value = float(cal[key])
     except (TypeError, ValueError):
@@ -37,6 +44,8 @@ def _positive(cal: Mapping[str, Any], key: str) -> float:
 
 
 def _finite(cal: Mapping[str, Any], key: str) -> float:
+    if isinstance(cal[key], bool):
+        raise ValueError(f"calibration {key!r} must be a number, got {cal[key]!r}")
     try:
         value = float(cal[key])
     except (TypeError, ValueError):
@@ -44,6 +53,22 @@ def _finite(cal: Mapping[str, Any], key: str) -> float:
     if not math.isfinite(value):
         raise ValueError(f"calibration {key!r} must be finite, got {value!r}")
     return value
+
+
+def _is_int(value: Any) -> bool:
+    """An integer (or an integral float), not a bool."""
+    if isinstance(value, bool):
+        return False
+    if isinstance(value, (int, np.integer)):
+        return True
+    return isinstance(value, (float, np.floating)) and math.isfinite(value) and float(value).is_integer()
+
+
+def _matrix(cal: Mapping[str, Any], key: str) -> np.ndarray:
+    try:
+        return np.asarray(cal[key], dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"calibration {key!r} must be a matrix of numbers, got {cal[key]!r}") from None
 
 
 @dataclass(frozen=True)
@@ -60,15 +85,16 @@ class StereoCalibration:
     left_pose: np.ndarray | None  # 4x4 camera-to-world of the left camera, as given
     min_disparity: int | None = None
     num_disparities: int | None = None
+    doffs_px: float = 0.0  # principal-point offset cx_right - cx_left [px]: z = f B / (d + doffs)
 
     @classmethod
     def from_dict(cls, cal: Mapping[str, Any]) -> StereoCalibration:
         if not isinstance(cal, Mapping):
             raise ValueError(f"calibration must be a dict, got {type(cal).__name__}")
         if "K" in cal and not all(k in cal for k in ("fx", "fy", "cx", "cy")):
-            k = np.asarray(cal["K"], dtype=float)
-            if k.shape != (3, 3):
-                raise ValueError(f"calibration 'K' must be 3x3, got shape {k.shape}")
+            k = _matrix(cal, "K")
+            if k.shape != (3, 3) or not np.all(np.isfinite(k)):
+                raise ValueError(f"calibration 'K' must be a finite 3x3 matrix, got shape {k.shape}")
             cal = {**cal, "fx": k[0, 0], "fy": k[1, 1], "cx": k[0, 2], "cy": k[1, 2]}
         missing = [k for k in ("fx", "fy", "cx", "cy", "baseline_m") if k not in cal]
         if missing:
@@ -78,27 +104,32 @@ class StereoCalibration:
         baseline = _positive(cal, "baseline_m")
         size = None
         if cal.get("image_size") is not None:
-            s = tuple(cal["image_size"])
-            if len(s) != 2 or any(int(v) != v or int(v) <= 0 for v in s):
-                raise ValueError(f"calibration 'image_size' must be (W, H) positive integers, got {s!r}")
+            s = cal["image_size"]
+            if (not isinstance(s, (list, tuple)) or len(s) != 2
+                    or not all(_is_int(v) and int(v) > 0 for v in s)):
+                raise ValueError(f"calibration 'image_size' must be [W, H], two positive integers, got {s!r}")
             size = (int(s[0]), int(s[1]))
         height = _positive(cal, "camera_height_m") if cal.get("camera_height_m") is not None else None
         pose = None
         if cal.get("left_pose") is not None:
-            pose = np.asarray(cal["left_pose"], dtype=float)
+            pose = _matrix(cal, "left_pose")
             if pose.shape != (4, 4) or not np.all(np.isfinite(pose)):
                 raise ValueError(f"calibration 'left_pose' must be a finite 4x4 matrix, got shape {pose.shape}")
             rot = pose[:3, :3]
             if not np.allclose(rot @ rot.T, np.eye(3), atol=1e-6):
                 raise ValueError("calibration 'left_pose' rotation is not orthonormal")
         min_d = num_d = None
+        for key in ("min_disparity", "num_disparities"):
+            if cal.get(key) is not None and not _is_int(cal[key]):
+                raise ValueError(f"calibration {key!r} must be an integer, got {cal[key]!r}")
         if cal.get("min_disparity") is not None:
             min_d = int(cal["min_disparity"])
         if cal.get("num_disparities") is not None:
             num_d = int(cal["num_disparities"])
             if num_d <= 0 or num_d % 16:
                 raise ValueError(f"calibration 'num_disparities'={num_d} must be a positive multiple of 16")
-        return cls(fx, fy, cx, cy, baseline, size, height, pose, min_d, num_d)
+        doffs = _finite(cal, "doffs_px") if cal.get("doffs_px") is not None else 0.0
+        return cls(fx, fy, cx, cy, baseline, size, height, pose, min_d, num_d, doffs)
 
     @property
     def K(self) -> np.ndarray:  # noqa: N802 (the conventional name)
@@ -117,6 +148,8 @@ class StereoCalibration:
             out["min_disparity"] = self.min_disparity
         if self.num_disparities is not None:
             out["num_disparities"] = self.num_disparities
+        if self.doffs_px != 0.0:
+            out["doffs_px"] = self.doffs_px
         return out
 
 
@@ -124,8 +157,8 @@ class StereoCalibration:
 class PixelWorldTransform:
     """Left-camera pixel <-> world metres.
 
-    ``pose`` is the left camera's 4x4 camera-to-world transform (OpenCV camera frame). ``focal_b``
-    = fx * baseline turns disparity into depth along the optical axis.
+    ``pose`` is the left camera's 4x4 camera-to-world transform (OpenCV camera frame). fx * baseline
+    turns disparity into depth along the optical axis: z = fx B / (d + doffs_px).
     """
 
     fx: float
@@ -134,6 +167,7 @@ class PixelWorldTransform:
     cy: float
     baseline_m: float
     pose: np.ndarray
+    doffs_px: float = 0.0  # see StereoCalibration.doffs_px
 
     @classmethod
     def from_calibration(cls, cal: StereoCalibration, camera_height_m: float) -> PixelWorldTransform:
@@ -143,7 +177,7 @@ class PixelWorldTransform:
             pose = np.eye(4)
             pose[:3, :3] = R_WORLD_FROM_NADIR
             pose[:3, 3] = (-cal.baseline_m / 2.0, 0.0, camera_height_m)
-        return cls(cal.fx, cal.fy, cal.cx, cal.cy, cal.baseline_m, pose)
+        return cls(cal.fx, cal.fy, cal.cx, cal.cy, cal.baseline_m, pose, cal.doffs_px)
 
     @property
     def rotation(self) -> np.ndarray:
@@ -154,14 +188,15 @@ class PixelWorldTransform:
         return self.pose[:3, 3]
 
     def depth_from_disparity(self, disparity_px: np.ndarray) -> np.ndarray:
-        """z = fx B / d [m]; NaN where d is not a positive finite number."""
-        d = np.asarray(disparity_px, dtype=np.float64)
+        """z = fx B / (d + doffs) [m]; NaN where d + doffs is not a positive finite number."""
+        d = np.asarray(disparity_px, dtype=np.float64) + self.doffs_px
         with np.errstate(divide="ignore", invalid="ignore"):
             z = self.fx * self.baseline_m / d
         return np.where(np.isfinite(d) & (d > 0), z, np.nan)
 
     def disparity_from_depth(self, depth_m: np.ndarray) -> np.ndarray:
-        return self.fx * self.baseline_m / np.asarray(depth_m, dtype=np.float64)
+        """d = fx B / z - doffs [px]."""
+        return self.fx * self.baseline_m / np.asarray(depth_m, dtype=np.float64) - self.doffs_px
 
     def rays(self, uv_px: np.ndarray) -> np.ndarray:
         """World directions (N, 3) of pixels, scaled so that one unit is one metre of optical-axis depth."""
@@ -213,5 +248,8 @@ class PixelWorldTransform:
         return depth / self.fx
 
     def to_dict(self) -> dict[str, Any]:
-        return {"fx": self.fx, "fy": self.fy, "cx": self.cx, "cy": self.cy, "baseline_m": self.baseline_m,
-                "left_pose": self.pose.tolist()}
+        out = {"fx": self.fx, "fy": self.fy, "cx": self.cx, "cy": self.cy, "baseline_m": self.baseline_m,
+               "left_pose": self.pose.tolist()}
+        if self.doffs_px != 0.0:
+            out["doffs_px"] = self.doffs_px
+        return out

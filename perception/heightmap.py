@@ -69,6 +69,8 @@ def pixel_world_points(transform: PixelWorldTransform, disparity_px: np.ndarray,
             d = np.where(den > 0.49, num / den, np.float32(np.nan)).astype(np.float32)
         us = us[:cols].reshape(-1, k).mean(axis=1)
         vs = vs[:rows].reshape(-1, k).mean(axis=1)
+    if transform.doffs_px != 0.0:  # z = f B / (d + doffs)
+        d = d + np.float32(transform.doffs_px)
     ok = np.isfinite(d) & (d > 0)
     z = np.where(ok, np.float32(transform.fx * transform.baseline_m) / np.where(ok, d, np.float32(1.0)),
                  np.float32(0.0)).astype(np.float32)
@@ -206,7 +208,8 @@ def build_height_map(grid: GridSpec, transform: PixelWorldTransform, disparity_p
     drop = ex if seg_here is None else (seg_here if ex is None else (seg_here | ex))
     no_drop = np.zeros((1, 1), bool)
     r, c = transform.rotation.astype(np.float64), transform.position_m.astype(np.float64)
-    cnt, tot = _splat_disparity(disparity_px[win], drop if drop is not None else no_drop,
+    d_win = disparity_px[win] if transform.doffs_px == 0.0 else disparity_px[win] + np.float32(transform.doffs_px)
+    cnt, tot = _splat_disparity(d_win, drop if drop is not None else no_drop,
                                 drop is not None, u0, v0, max(int(decimate), 1), transform.fx * transform.baseline_m,
                                 transform.cx, transform.cy, transform.fx, transform.fy, r, c,
                                 float(grid.origin_m[0]), float(grid.origin_m[1]), grid.cell_size_m, *grid.shape)

@@ -165,7 +165,8 @@ def _disparity_range(config: PerceptionConfig, cal: StereoCalibration, transform
         # no camera height: search a wide range and estimate the ground from what is found
         w = cal.image_size[0] if cal.image_size is not None else 800
         return DisparityRange(0, max(16, int(math.ceil(w / 4 / 16)) * 16), "derived")
-    rng = derive_range(transform.fx * transform.baseline_m, ground_depth_m, sp.max_relief_m, sp.disparity_margin)
+    rng = derive_range(transform.fx * transform.baseline_m, ground_depth_m, sp.max_relief_m, sp.disparity_margin,
+                       transform.doffs_px)
     if sp.num_disparities is not None:
         return DisparityRange(rng.min_disparity, sp.num_disparities, "derived")
     return rng
@@ -326,7 +327,7 @@ def _after_side(part: Any, side: _SideTask, left: np.ndarray, gray: np.ndarray, 
 
 
 def _disparity_features(combined: np.ndarray, roi4: tuple[int, int, int, int], d_lo: float, span: float,
-                        interior: np.ndarray, f: Any, focal_baseline: float
+                        interior: np.ndarray, f: Any, focal_baseline: float, doffs_px: float = 0.0
                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
     """From the final disparity: I(p) (5x5 median), its validity (5x5 median), FAST corners on it
     inside the arena's interior, its Canny edges there (in the window ``roi4`` only), the depth [m]
@@ -349,7 +350,7 @@ def _disparity_features(combined: np.ndarray, roi4: tuple[int, int, int, int], d
     disp_edges_w = canny_edges(dsmooth_w, None, 0.0, f.canny_low, f.canny_high) & inside
     depth = np.full(shape, np.nan, np.float32)
     with np.errstate(divide="ignore", invalid="ignore"):
-        depth[win] = np.float32(focal_baseline) / combined[win]
+        depth[win] = np.float32(focal_baseline) / (combined[win] + np.float32(doffs_px))
     return dsmooth, dvalid_s, disp_corners, disp_edges_w, depth, time.perf_counter() - t0
 
 
@@ -512,7 +513,7 @@ def _perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any
     # rows misaligned and corrects the right image, SGBM runs again on the corrected one, so the
     # result is the one of the sequential order (check, correct, match) either way.
     pool = _executor() if cfg.parallel else None
-    d_ground_known = transform.fx * transform.baseline_m / max(cam_h, 1e-6) if cam_h is not None else None
+    d_ground_known = float(transform.disparity_from_depth(max(cam_h, 1e-6))) if cam_h is not None else None
     side_args = (left, right, gray_l, gray_r, drange, sp, roi4, d_ground_known, cfg.max_epipolar_error_px)
     side_task = _SideTask()
     side_future = pool.submit(side_task, *side_args) if pool is not None else None
@@ -578,7 +579,7 @@ def _perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any
         if vals.size < 100:
             cam_h = 1.0
         else:
-            cam_h = float(transform.fx * transform.baseline_m / np.median(vals))
+            cam_h = float(transform.depth_from_disparity(np.median(vals)))
         transform = PixelWorldTransform.from_calibration(cal, cam_h)
         grid = _arena_grid(cfg, transform, shape)
     assert grid is not None
@@ -587,7 +588,7 @@ def _perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any
     band = None
     if seg is not None:
         band = band_seg if band_seg is not None else \
-            _seg_band(seg, sp, transform.fx * transform.baseline_m / max(cam_h, 1e-6), roi4)
+            _seg_band(seg, sp, float(transform.disparity_from_depth(max(cam_h, 1e-6))), roi4)
     # the final disparity: the segments' silhouettes, else SGBM + sub-pixel outside the untrusted
     # band; NaN outside the matched window (the arena's pixels lie inside it)
     win = (slice(v0, v1), slice(u0, u1))
@@ -609,7 +610,7 @@ def _perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any
     # features inside the arena only, away from its outline (the edge of the survey, not an obstacle)
     interior = cv2.erode(arena_px.astype(np.uint8), np.ones((2 * margin + 1, 2 * margin + 1), np.uint8)) > 0
     focal_baseline = transform.fx * transform.baseline_m
-    dfeat_args = (combined, roi4, d_lo, span, interior, f, focal_baseline)
+    dfeat_args = (combined, roi4, d_lo, span, interior, f, focal_baseline, transform.doffs_px)
     dfeat_future = pool.submit(_disparity_features, *dfeat_args) if pool is not None else None
     t = tick("features_corners", t)
 
@@ -737,7 +738,7 @@ def _perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any
         if math.isfinite(val):
             refs.append(val)
     if not refs:  # neither start nor goal: the ground plane's own level is the reference
-        d_gp = transform.fx * transform.baseline_m / max(cam_h - plane_coef[0], 1e-6)
+        d_gp = float(transform.disparity_from_depth(max(cam_h - plane_coef[0], 1e-6)))
         refs.append(float(np.clip((d_gp - d_lo) * 255.0 / span, 0, 255)))
     step_m = tmap.step_threshold_m if tmap is not None else u.climbable_step_m
     z_ground = max(cam_h - plane_coef[0], 1e-6)

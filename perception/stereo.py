@@ -39,16 +39,17 @@ class DisparityRange:
 
 
 def derive_range(focal_baseline: float, ground_depth_m: float, max_relief_m: float,
-                 margin_fraction: float = 0.1) -> DisparityRange:
+                 margin_fraction: float = 0.1, doffs_px: float = 0.0) -> DisparityRange:
     """The range that covers surfaces within +-max_relief_m of a ground at ``ground_depth_m``.
 
     ``margin_fraction`` widens it by that fraction of the ground disparity on both sides, so a
     baseline or camera-height error of that size still finds the ground (and is then flagged).
+    ``doffs_px``: d = f B / z - doffs (see the calibration's ``doffs_px``).
     """
     d_ground = focal_baseline / ground_depth_m
     near = max(ground_depth_m - max_relief_m, 0.05 * ground_depth_m)
-    d_lo = focal_baseline / (ground_depth_m + max_relief_m) - margin_fraction * d_ground
-    d_hi = focal_baseline / near + margin_fraction * d_ground
+    d_lo = focal_baseline / (ground_depth_m + max_relief_m) - margin_fraction * d_ground - doffs_px
+    d_hi = focal_baseline / near + margin_fraction * d_ground - doffs_px
     lo = max(int(math.floor(d_lo)), 0)
     num = int(math.ceil((d_hi - lo + 1) / 16.0)) * 16
     return DisparityRange(lo, max(num, 16), "derived")

@@ -5,7 +5,10 @@ DIR/scene.json (what was found and what was not, the reliability flags, timings)
 DIR/overlay.png (the paper's figure style: disparity corners as red asterisks, image corners as
 green plus signs, Hough segment endpoints as red crosses, the start and the goal). A pair with
 no marker or no goal still yields disparity, depth and features, with exit code 0; bad inputs
-(unreadable images, sizes that differ, an invalid calibration) exit with code 2.
+(unreadable images, sizes that differ, an invalid calibration) exit with code 2. ``--calib`` takes
+any format of :mod:`stereopath.perception.calib_formats`; an OpenCV stereo YAML describes an
+unrectified pair, which is rectified first (the overlay then shows the rectified left image and
+scene.json's ``calibration`` is the rectified pair's).
 """
 
 from __future__ import annotations
@@ -20,17 +23,28 @@ from typing import Any
 import cv2
 import numpy as np
 
+_UNIT_M = {"m": 1.0, "cm": 0.01, "mm": 0.001}
+
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         "perceive", help="run perception on a stereo pair: disparity.npy, depth.npy, scene.json, overlay.png",
-        description="Run StereoPath perception on a rectified stereo pair. CALIB.json holds fx, fy, cx, cy (or K), "
-        "baseline_m and optionally camera_height_m, image_size, left_pose and the disparity range "
-        "(min_disparity, num_disparities).",
+        description="Run StereoPath perception on a stereo pair. CALIB.json holds fx, fy, cx, cy (or K), "
+        "baseline_m and optionally camera_height_m, image_size, left_pose, doffs_px and the disparity range "
+        "(min_disparity, num_disparities); Middlebury and KITTI calib.txt files and OpenCV stereo YAML files "
+        "are read too.",
     )
     p.add_argument("left", type=Path, help="left image (PNG/JPEG)")
     p.add_argument("right", type=Path, help="right image (PNG/JPEG), same size")
-    p.add_argument("--calib", type=Path, required=True, help="calibration JSON")
+    p.add_argument("--calib", type=Path, required=True,
+                   help="calibration file: the project's JSON, a Middlebury or KITTI calib.txt, or an OpenCV "
+                        "stereo YAML (K1, D1, K2, D2, R, T; the pair is rectified first)")
+    p.add_argument("--calib-format", default="auto", choices=("auto", "json", "middlebury", "kitti", "opencv-yaml"),
+                   help="format of --calib (default: told by its content)")
+    p.add_argument("--kitti-cameras", default="01", choices=("01", "23"),
+                   help="KITTI calib.txt: the pair P0/P1 (grey, default) or P2/P3 (colour)")
+    p.add_argument("--yaml-translation-unit", default="m", choices=("m", "cm", "mm"),
+                   help="OpenCV YAML: the unit of T (that of the calibration target; default m)")
     p.add_argument("--out", type=Path, required=True, help="output directory (created if missing)")
     p.add_argument("--arena-size", type=float, default=None,
                    help="side [m] of the square area the grids cover, centred at the origin "
@@ -93,15 +107,18 @@ def draw_overlay(left_rgb: np.ndarray, scene: Any) -> np.ndarray:
 
 def run(args: argparse.Namespace) -> int:
     from stereopath.perception import PerceptionConfig, UGVSpec, perceive, stereo_preset
+    from stereopath.perception.calib_formats import read_calibration
 
     try:
         left = _read_rgb(args.left)
         right = _read_rgb(args.right)
-        calib = json.loads(Path(args.calib).read_text())
+        loaded = read_calibration(args.calib, None if args.calib_format == "auto" else args.calib_format,
+                                  args.kitti_cameras, _UNIT_M[args.yaml_translation_unit])
+        left, right, calib = loaded.for_images(left, right)
         cfg = PerceptionConfig(arena_size_m=args.arena_size, stereo=stereo_preset(args.stereo_preset),
                                ugv=UGVSpec(marker_id=int(args.marker_id)))
         scene = perceive(left, right, calib, cfg)
-    except (ValueError, OSError, json.JSONDecodeError) as err:
+    except (ValueError, OSError) as err:
         print(f"stereopath perceive: error: {err}", file=sys.stderr)
         return 2
     out = Path(args.out)
@@ -109,7 +126,9 @@ def run(args: argparse.Namespace) -> int:
     np.save(out / "disparity.npy", scene.disparity_px.astype(np.float32))
     np.save(out / "depth.npy", scene.depth_m.astype(np.float32))
     summary = scene.to_json_dict()
-    summary["inputs"] = {"left": str(args.left), "right": str(args.right), "calib": str(args.calib)}
+    summary["inputs"] = {"left": str(args.left), "right": str(args.right), "calib": str(args.calib),
+                         "calib_format": loaded.format, "rectified": loaded.stereo is not None}
+    summary["calibration"] = calib  # what perception used (for an OpenCV YAML: the rectified pair's)
     summary["not_found"] = [k for k in ("start", "goal") if summary[k] is None]
     (out / "scene.json").write_text(json.dumps(summary, indent=2))
     cv2.imwrite(str(out / "overlay.png"), draw_overlay(left, scene))
