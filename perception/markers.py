@@ -133,21 +133,89 @@ def expected_marker_px(transform: PixelWorldTransform, marker_side_m: float, mar
     return transform.fx * marker_side_m / depth if depth > 0 and math.isfinite(depth) else float("nan")
 
 
+#: upsampling makes every marker cell at least this many pixels wide before a second look (see locate_marker)
+MIN_CELL_PX = 5.0
+
+
+def _upsample_factor(marker_px: float, bits: int) -> int:
+    """Smallest integer factor that makes a marker cell (``marker_px / bits``) at least MIN_CELL_PX wide (1..4)."""
+    if not math.isfinite(marker_px) or marker_px <= 0:
+        return 1
+    return int(min(4, max(1, math.ceil(MIN_CELL_PX * bits / marker_px - 1e-9))))
+
+
+def _detect_upsampled(window: np.ndarray, detector: cv2.aruco.ArucoDetector, factor: int
+                      ) -> tuple[list[MarkerDetection], list[np.ndarray]]:
+    """Markers (and rejected candidates) of ``window`` looked at ``factor`` x larger (bicubic), in window pixels."""
+    if factor <= 1:
+        big = window
+    else:
+        big = cv2.resize(window, (window.shape[1] * factor, window.shape[0] * factor), interpolation=cv2.INTER_CUBIC)
+    corners, ids, rejected = detector.detectMarkers(big)
+
+    def back(c: np.ndarray) -> np.ndarray:  # bicubic resize by f puts source pixel x at (x + 0.5) f - 0.5
+        return (np.asarray(c, dtype=np.float64).reshape(4, 2) + 0.5) / factor - 0.5
+
+    found = [] if ids is None else [MarkerDetection(int(i), back(c)) for c, i in zip(corners, ids.ravel(), strict=True)]
+    return found, [back(r) for r in rejected]
+
+
 def locate_marker(gray: np.ndarray, transform: PixelWorldTransform, marker_id: int, dictionary_name: str,
                   marker_side_m: float, marker_height_m: float, margin_m: float, refine: bool = True,
                   roi: tuple[int, int, int, int] | None = None) -> tuple[MarkerDetection | None, str]:
     """The UGV's marker in pixels (corners refined), or None and the reason it was not found.
 
     ``roi`` = (v0, v1, u0, u1) restricts the search to a window of the image.
+
+    Two looks, the second only when the first does not find ``marker_id``. First the whole window at
+    its own resolution, with the adaptive threshold sized to the marker's expected side. At ~16 px per
+    side (2.6 px per cell) a blur of 0.8 px or JPEG's ringing merges the cells: the outline is still
+    found (a rejected candidate) but its bits are not read (at blur 0.8 px and JPEG quality 75, 43 of
+    100 composites on real photographs read, 49 of the other 57 had a rejected candidate there). So
+    the second look enlarges (bicubic) by the smallest factor that makes a cell MIN_CELL_PX wide -- from
+    the calibration's expected marker size -- the windows around the first look's candidates whose
+    size fits the marker (0.5..2 x the expected side), or, when there is none, the whole window.
+    Measured on those composites: 97 of 100 read at blur 0.8 / JPEG 75. When the marker's size is
+    unknown (the calibration does not say), OpenCV's own threshold sweep is the second look.
     """
     marker_px = expected_marker_px(transform, marker_side_m, marker_height_m)
-    detector = make_detector(dictionary_name, True, marker_px if math.isfinite(marker_px) else None)
+    sized = math.isfinite(marker_px)
+    detector = make_detector(dictionary_name, True, marker_px if sized else None)
     v0, v1, u0, u1 = roi if roi is not None else (0, gray.shape[0], 0, gray.shape[1])
     window = np.ascontiguousarray(gray[v0:v1, u0:u1])
-    found = detect_markers(window, detector)
-    if not any(m.marker_id == marker_id for m in found) and math.isfinite(marker_px):
-        detector = make_detector(dictionary_name, True, None)  # OpenCV's own threshold sweep
-        found = detect_markers(window, detector)
+    found, rejected = _detect_upsampled(window, detector, 1)
+    if not any(m.marker_id == marker_id for m in found):
+        bits = int(detector.getDictionary().markerSize) + 2
+        factor = _upsample_factor(marker_px, bits) if sized else 1
+        if factor > 1:
+            big_detector = make_detector(dictionary_name, True, marker_px * factor)
+            boxes = []
+            for c in rejected + [m.corners_px for m in found]:
+                side = float(np.mean(np.linalg.norm(np.roll(c, -1, axis=0) - c, axis=1)))
+                if 0.5 * marker_px <= side <= 2.0 * marker_px:
+                    lo = np.floor(c.min(axis=0) - marker_px).astype(int)
+                    hi = np.ceil(c.max(axis=0) + marker_px).astype(int) + 1
+                    boxes.append((max(lo[1], 0), min(hi[1], window.shape[0]),
+                                  max(lo[0], 0), min(hi[0], window.shape[1])))
+            if not boxes:
+                boxes = [(0, window.shape[0], 0, window.shape[1])]
+            second: list[MarkerDetection] = []
+            for a0, a1, b0, b1 in boxes:
+                sub, _ = _detect_upsampled(np.ascontiguousarray(window[a0:a1, b0:b1]), big_detector, factor)
+                second += [MarkerDetection(m.marker_id, m.corners_px + np.array([b0, a0], dtype=np.float64))
+                           for m in sub]
+            if any(m.marker_id == marker_id for m in second):
+                # windows may overlap: one detection per place
+                mine = [m for m in second if m.marker_id == marker_id]
+                unique: list[MarkerDetection] = []
+                for m in mine:
+                    centre = m.corners_px.mean(0)
+                    if all(np.linalg.norm(centre - q.corners_px.mean(0)) > 0.5 * marker_px for q in unique):
+                        unique.append(m)
+                found = [m for m in found if m.marker_id != marker_id] + unique
+        else:
+            detector = make_detector(dictionary_name, True, None)  # OpenCV's own threshold sweep
+            found, _ = _detect_upsampled(window, detector, 1)
     found = [MarkerDetection(m.marker_id, m.corners_px + np.array([u0, v0], dtype=np.float64)) for m in found]
     if not found:
         return None, f"no {dictionary_name} marker detected in the image"
