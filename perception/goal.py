@@ -8,11 +8,19 @@ paper's "sensitivity" 0.9 is used there.
 
 The radius band [Rmin, Rmax] in pixels is ``radius_band`` times the radius the goal's world radius
 projects to at the ground's depth (0.5..2 x 20.2 px = the paper's 10..40 px at the default rig).
-The transform runs on the saturation channel (the goal and every distractor are saturated discs on
-an unsaturated ground); each circle is then checked against the goal's hue and its expected radius,
-so a disc of another colour, or of the goal's colour but another size, is never chosen. The centre
-is refined to the centroid of the goal-coloured blob inside the circle and projected onto the
-ground plane.
+The transform runs on an image of goal-colour evidence (:func:`goal_evidence`: hue closeness times
+chroma), smoothed at a tenth of the expected radius; each circle is then checked against the goal's
+hue and its expected radius, so a disc of another colour, or of the goal's colour but another size,
+is never chosen. The centre is refined to the centroid of the goal-coloured blob within 1.25 radii
+of the circle and projected onto the ground plane.
+
+Why not the saturation channel (the first version): on real ground it is the ground that is
+saturated -- green grass, brown soil -- and the disc's outline vanishes from it. Measured on
+composites of the disc on real photographs (tests/real_ground.py, 500 trials: 24 grounds, warps,
+blur, noise, JPEG): saturation 72 % found (green grass 5 %), goal-colour evidence smoothed with the
+old fixed sigma of 1 px 97 % (texture broke the outline on tinted Mars soil at the strongest
+degradation: 40 %), smoothed at 0.1 radius 100 %. The smoothing scale follows the goal's expected
+size in pixels (from the calibration), not an image.
 """
 
 from __future__ import annotations
@@ -53,6 +61,32 @@ def hue_mask(hsv_full: np.ndarray, hue_deg: float, tol_deg: float, min_sat: int,
     return (diff <= tol_deg) & (hsv_full[:, :, 1] >= min_sat) & (hsv_full[:, :, 2] >= min_val)
 
 
+#: the goal-colour image is smoothed at this fraction of the goal's expected radius [px] before the Hough
+#: transform: texture finer than the disc (gravel, fur, JPEG blocks) stops breaking its outline into edges
+SMOOTHING_PER_RADIUS = 0.1
+_CANNY_HIGH = 300.0  # HOUGH_GRADIENT_ALT's param1, on the 0..255 goal-colour image
+
+
+def goal_evidence(hsv_full: np.ndarray, hue_deg: float, tol_deg: float, goal_rgb: tuple[int, int, int]
+                  ) -> np.ndarray:
+    """uint8 image of how much each pixel looks like the goal's colour (255: the goal's own colour).
+
+    Hue closeness (1 at the goal's hue, falling linearly to 0 at ``tol_deg`` away) times chroma
+    (max - min of RGB = S V / 255), relative to the goal colour's own chroma and capped at 1. Chroma,
+    not saturation: a dark or washed-out pixel of a similar hue (brown soil, shadowed sand) has a
+    high saturation but little chroma, while a shaded goal keeps most of its chroma. Grey ground,
+    green grass and brown soil map to (near) 0, so the disc stands out on all of them.
+    Computed with three saturating uint8 OpenCV operations (a hue look-up table, S V / c_ref, the product).
+    """
+    hue_u8, sat_u8, val_u8 = cv2.split(np.ascontiguousarray(hsv_full))
+    levels = np.arange(256, dtype=np.float64) * (360.0 / 256.0)
+    diff = np.abs((levels - hue_deg + 180.0) % 360.0 - 180.0)
+    lut = np.rint(255.0 * np.clip(1.0 - diff / tol_deg, 0.0, 1.0)).astype(np.uint8)
+    c_ref = float(max(max(goal_rgb) - min(goal_rgb), 1))
+    chroma = cv2.multiply(sat_u8, val_u8, scale=1.0 / c_ref)  # min(S V / c_ref, 255): chroma relative to the goal's
+    return cv2.multiply(cv2.LUT(hue_u8, lut), chroma, scale=1.0 / 255.0)
+
+
 def expected_radius_px(transform: PixelWorldTransform, radius_m: float, ground_z_m: float,
                        uv: tuple[float, float] | None = None) -> float:
     """Image radius of a horizontal disc of ``radius_m`` on the ground (at the image centre or ``uv``)."""
@@ -89,15 +123,15 @@ def find_goal(rgb: np.ndarray, transform: PixelWorldTransform, radius_m: float, 
     v0, v1, u0, u1 = roi if roi is not None else (0, h, 0, w)
     if hsv_full is None:
         hsv_full = cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV_FULL)
-    sat = np.ascontiguousarray(hsv_full[v0:v1, u0:u1, 1])
-    sat = cv2.GaussianBlur(sat, (5, 5), 1.0)
+    goal_hue = rgb_to_hue_deg(goal_rgb)
+    evidence = goal_evidence(hsv_full[v0:v1, u0:u1], goal_hue, hue_tolerance_deg, goal_rgb)
+    evidence = cv2.GaussianBlur(evidence, (0, 0), max(1.0, SMOOTHING_PER_RADIUS * r_exp))
     # accumulator at half resolution (dp=2): the centre is refined on the blob at full resolution
-    circles = cv2.HoughCircles(sat, cv2.HOUGH_GRADIENT_ALT, dp=2.0, minDist=float(2 * r_min), param1=300.0,
-                               param2=float(sensitivity), minRadius=r_min, maxRadius=r_max)
+    circles = cv2.HoughCircles(evidence, cv2.HOUGH_GRADIENT_ALT, dp=2.0, minDist=float(2 * r_min),
+                               param1=_CANNY_HIGH, param2=float(sensitivity), minRadius=r_min, maxRadius=r_max)
     n_found = 0 if circles is None else int(circles.shape[1])
     if n_found == 0:
         return None, f"no circle with a radius of {r_min}..{r_max} px in the image"
-    goal_hue = rgb_to_hue_deg(goal_rgb)
     hsv_roi = hsv_full[v0:v1, u0:u1]
 
     def goal_mask(a0: int, a1: int, b0: int, b1: int) -> np.ndarray:
@@ -131,7 +165,9 @@ def find_goal(rgb: np.ndarray, transform: PixelWorldTransform, radius_m: float, 
     # centroid of the goal-coloured blob under the circle (sub-pixel centre)
     a0, a1 = int(max(cv - 1.5 * cr, 0)), int(min(cv + 1.5 * cr + 1, rows_roi))
     b0, b1 = int(max(cu - 1.5 * cr, 0)), int(min(cu + 1.5 * cr + 1, cols_roi))
-    sub = goal_mask(a0, a1, b0, b1).astype(np.uint8)
+    sub = goal_mask(a0, a1, b0, b1)
+    yy, xx = np.ogrid[a0:a1, b0:b1]
+    sub = (sub & ((xx - cu) ** 2 + (yy - cv) ** 2 <= (1.25 * cr) ** 2)).astype(np.uint8)
     n, lab, stats, cents = cv2.connectedComponentsWithStats(sub, connectivity=8)
     k = lab[int(round(cv)) - a0, int(round(cu)) - b0] if n > 1 else 0
     if k > 0:

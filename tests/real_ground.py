@@ -13,8 +13,9 @@ ground) looking at a crop of the photograph, one photograph pixel per image pixe
 is the principal point. Every draw comes from the generator passed in.
 
 - Goal trial: the goal disc (0.35 m, RGB (255, 215, 0), shaded by a factor 0.7..1) is drawn through a
-  random perspective warp of its square (each corner moved by up to 12 % of the side: tilt, shear,
-  anisotropic scale) with 4x4 supersampled edges, then the image is blurred (Gaussian sigma up to
+  random perspective warp: the view of a camera tilted by up to ``max_tilt_deg`` (30 deg: the disc's
+  outline up to 1/cos 30 = 1.15 times longer one way than the other) about a random axis, with 4x4
+  supersampled edges; then the image is blurred (Gaussian sigma up to
   ``max_blur_px``), noised (Gaussian, sigma up to ``max_noise``) and JPEG-compressed (quality down to
   ``min_jpeg``).
 - Marker trial: the UGV's top (0.40 x 0.32 m chassis, grey 0.25, and the 0.32 m white quad with the
@@ -146,16 +147,25 @@ class GoalTrial:
 
 
 def goal_trial(rng: np.random.Generator, ground: str, size: int = 160, max_blur_px: float = 1.2,
-               max_noise: float = 6.0, min_jpeg: int = 60, blur_px: float | None = None,
+               max_noise: float = 6.0, min_jpeg: int = 60, max_tilt_deg: float = 30.0, blur_px: float | None = None,
                jpeg_quality: int | None = None, noise: float | None = None) -> GoalTrial:
     img = random_crop(rng, ground_images()[ground], size).astype(np.float32)
     r_px = FX * GOAL_RADIUS_M / ALTITUDE_M
     c = np.array([size / 2.0, size / 2.0]) + rng.uniform(-0.2 * size, 0.2 * size, 2)
-    # the unit square [-1, 1]^2 (the disc inscribed) -> its perturbed image quadrilateral
+    # the disc's square [-1, 1]^2 at nadir (turned by a random yaw), then seen by a camera tilted by up to
+    # max_tilt_deg about a random axis: the homography K R K^-1 about the disc's centre
     square = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]], np.float64)
     ang = rng.uniform(0, 2 * math.pi)
-    rot = np.array([[math.cos(ang), -math.sin(ang)], [math.sin(ang), math.cos(ang)]])
-    quad = (square @ rot.T) * r_px + c + rng.uniform(-0.12, 0.12, (4, 2)) * 2 * r_px
+    rot2 = np.array([[math.cos(ang), -math.sin(ang)], [math.sin(ang), math.cos(ang)]])
+    tilt = math.radians(rng.uniform(0.0, max_tilt_deg))
+    axis_ang = rng.uniform(0, 2 * math.pi)
+    rot3 = cv2.Rodrigues(np.array([math.cos(axis_ang), math.sin(axis_ang), 0.0]) * tilt)[0]
+    k = np.array([[FX, 0, 0], [0, FX, 0], [0, 0, 1.0]])
+    h_tilt = k @ rot3 @ np.linalg.inv(k)
+    nadir = (square @ rot2.T) * r_px
+    warped = cv2.perspectiveTransform(nadir[None], h_tilt)[0]
+    warped -= cv2.perspectiveTransform(np.zeros((1, 1, 2)), h_tilt)[0, 0]  # keep the centre in place
+    quad = warped + c
     n = 256  # the disc template: [-1, 1]^2 over n x n pixels
     yy, xx = (np.mgrid[0:n, 0:n] + 0.5) * (2.0 / n) - 1.0
     disc_alpha = (xx * xx + yy * yy <= 1.0).astype(np.float32)
