@@ -135,6 +135,8 @@ def expected_marker_px(transform: PixelWorldTransform, marker_side_m: float, mar
 
 #: upsampling makes every marker cell at least this many pixels wide before a second look (see locate_marker)
 MIN_CELL_PX = 5.0
+#: the second look's unsharp mask: Gaussian sigma as a fraction of the expected cell width
+SHARPEN_PER_CELL = 0.4
 
 
 def _upsample_factor(marker_px: float, bits: int) -> int:
@@ -144,13 +146,18 @@ def _upsample_factor(marker_px: float, bits: int) -> int:
     return int(min(4, max(1, math.ceil(MIN_CELL_PX * bits / marker_px - 1e-9))))
 
 
-def _detect_upsampled(window: np.ndarray, detector: cv2.aruco.ArucoDetector, factor: int
+def _detect_upsampled(window: np.ndarray, detector: cv2.aruco.ArucoDetector, factor: int, sharpen_px: float = 0.0
                       ) -> tuple[list[MarkerDetection], list[np.ndarray]]:
-    """Markers (and rejected candidates) of ``window`` looked at ``factor`` x larger (bicubic), in window pixels."""
+    """Markers (and rejected candidates) of ``window`` looked at ``factor`` x larger (bicubic), in window pixels.
+
+    ``sharpen_px`` > 0: unsharp masking I + (I - G * I) with a Gaussian G of that sigma [window px] after the
+    enlargement."""
     if factor <= 1:
         big = window
     else:
         big = cv2.resize(window, (window.shape[1] * factor, window.shape[0] * factor), interpolation=cv2.INTER_CUBIC)
+    if sharpen_px > 0.0:
+        big = cv2.addWeighted(big, 2.0, cv2.GaussianBlur(big, (0, 0), sharpen_px * factor), -1.0, 0.0)
     corners, ids, rejected = detector.detectMarkers(big)
 
     def back(c: np.ndarray) -> np.ndarray:  # bicubic resize by f puts source pixel x at (x + 0.5) f - 0.5
@@ -174,9 +181,12 @@ def locate_marker(gray: np.ndarray, transform: PixelWorldTransform, marker_id: i
     100 composites on real photographs read, 49 of the other 57 had a rejected candidate there). So
     the second look enlarges (bicubic) by the smallest factor that makes a cell MIN_CELL_PX wide -- from
     the calibration's expected marker size -- the windows around the first look's candidates whose
-    size fits the marker (0.5..2 x the expected side), or, when there is none, the whole window.
-    Measured on those composites: 97 of 100 read at blur 0.8 / JPEG 75. When the marker's size is
-    unknown (the calibration does not say), OpenCV's own threshold sweep is the second look.
+    size fits the marker (0.5..2 x the expected side), or, when there is none, the whole window, and
+    sharpens them (unsharp mask at 0.4 cell widths: it restores the contrast between cells that the
+    blur took). Measured on those composites (100 trials): at blur 0.8 / JPEG 75, 43 read by the first
+    look alone, 97 with the enlarged second look, 99 with it sharpened; at blur 1.0 / JPEG 75, 20, 20
+    and 88. Never a wrong pose. When the marker's size is unknown (the calibration does not say),
+    OpenCV's own threshold sweep is the second look.
     """
     marker_px = expected_marker_px(transform, marker_side_m, marker_height_m)
     sized = math.isfinite(marker_px)
@@ -201,7 +211,8 @@ def locate_marker(gray: np.ndarray, transform: PixelWorldTransform, marker_id: i
                 boxes = [(0, window.shape[0], 0, window.shape[1])]
             second: list[MarkerDetection] = []
             for a0, a1, b0, b1 in boxes:
-                sub, _ = _detect_upsampled(np.ascontiguousarray(window[a0:a1, b0:b1]), big_detector, factor)
+                sub, _ = _detect_upsampled(np.ascontiguousarray(window[a0:a1, b0:b1]), big_detector, factor,
+                                           SHARPEN_PER_CELL * marker_px / bits)
                 second += [MarkerDetection(m.marker_id, m.corners_px + np.array([b0, a0], dtype=np.float64))
                            for m in sub]
             if any(m.marker_id == marker_id for m in second):
