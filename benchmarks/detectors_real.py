@@ -128,13 +128,13 @@ def main() -> int:
     fig, axes = plt.subplots(1, 4, figsize=(16, 3.8))
     pct = (lambda pts: ([p[0] for p in pts], [100 * p[1] for p in pts]))  # noqa: E731
     ax = axes[0]
-    ax.plot(*pct(res["goal_blur"]), "o-", label="goal circle")
+    ax.plot(*pct(res["goal_blur"]), "o--", label="goal circle")
     ax.plot(*pct(res["marker_blur"]), "s-", label="start marker (~16 px)")
-    ax.axvspan(0, 1.2, color="tab:blue", alpha=0.06)
-    ax.axvspan(0, 0.8, color="tab:orange", alpha=0.08)
+    ax.axvspan(0, 1.2, color="tab:blue", alpha=0.06, label="goal: tested range")
+    ax.axvspan(0, 0.8, color="tab:orange", alpha=0.08, label="marker: tested range")
     ax.set_xlabel("Gaussian blur sigma [px]")
     ax = axes[1]
-    ax.plot(*pct(res["goal_jpeg"]), "o-", label="goal circle")
+    ax.plot(*pct(res["goal_jpeg"]), "o--", label="goal circle")
     ax.plot(*pct(res["marker_jpeg"]), "s-", label="start marker (~16 px)")
     ax.invert_xaxis()
     ax.set_xlabel("JPEG quality")
