@@ -86,8 +86,14 @@ class OpenCVStereo:
         if self.image_size is not None and self.image_size != size:
             raise ValueError(f"{self.source}: field 'image_size' {list(self.image_size)} (W, H) does not match the "
                              f"images ({size[0]}, {size[1]})")
-        r1, r2, p1, p2, _q, _roi1, _roi2 = cv2.stereoRectify(self.K1, self.D1, self.K2, self.D2, size, self.R,
-                                                            self.T, flags=cv2.CALIB_ZERO_DISPARITY, alpha=0.0)
+        try:
+            r1, r2, p1, p2, _q, _roi1, _roi2 = cv2.stereoRectify(self.K1, self.D1, self.K2, self.D2, size, self.R,
+                                                                self.T, flags=cv2.CALIB_ZERO_DISPARITY, alpha=0.0)
+        except cv2.error as err:
+            raise ValueError(f"{self.source}: cv2.stereoRectify rejects K1, D1, K2, D2, R, T "
+                             f"({str(err).strip().splitlines()[-1][:160]})") from None
+        if not (np.all(np.isfinite(p1)) and np.all(np.isfinite(p2))):
+            raise ValueError(f"{self.source}: fields K1, D1, K2, D2, R, T give no finite rectification")
         fx = float(p1[0, 0])
         if abs(p2[1, 3]) > abs(p2[0, 3]):  # stereoRectify chose a vertical rectification
             raise ValueError(f"{self.source}: field 'T' {self.T.ravel().tolist()} puts the cameras one above the "

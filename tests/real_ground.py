@@ -46,9 +46,11 @@ MARKER_SIDE_M = 0.27
 MARKER_QUAD_M = 0.32
 MARKER_HEIGHT_M = 0.1625
 CHASSIS_M = (0.40, 0.32)
-MARS = Path(__file__).resolve().parents[1].parent.parent / "shared/external/stereo/mars_spirit"
-if not MARS.exists():
-    MARS = Path("/work/shared/external/stereo/mars_spirit")
+_ROOT = Path(__file__).resolve().parents[1]
+# ../shared/external relative to the project root (a worktree one level deeper: ../../shared)
+_MARS_REL = "shared/external/stereo/mars_spirit"
+MARS = next((d / _MARS_REL for d in (_ROOT.parent, _ROOT.parent.parent) if (d / _MARS_REL).is_dir()),
+            _ROOT.parent / _MARS_REL)
 
 SKIMAGE_GREY = ("grass", "gravel", "brick", "moon")
 SKIMAGE_COLOUR = ("chelsea", "coffee", "rocket", "motorcycle_left", "astronaut")

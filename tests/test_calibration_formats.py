@@ -19,9 +19,11 @@ import pytest
 from stereopath.perception.calib_formats import detect_format, read_calibration
 from stereopath.perception.calibration import PixelWorldTransform, StereoCalibration
 
-KITTI = Path(__file__).resolve().parents[1].parent.parent / "shared/external/stereo/kitti2012_000070/calib.txt"
-if not KITTI.exists():
-    KITTI = Path("/work/shared/external/stereo/kitti2012_000070/calib.txt")
+_ROOT = Path(__file__).resolve().parents[1]
+# ../shared/external relative to the project root (a worktree one level deeper: ../../shared)
+KITTI = next((d / "shared/external/stereo/kitti2012_000070/calib.txt" for d in (_ROOT.parent, _ROOT.parent.parent)
+              if (d / "shared/external/stereo/kitti2012_000070/calib.txt").exists()),
+             _ROOT.parent / "shared/external/stereo/kitti2012_000070/calib.txt")
 
 MIDDLEBURY = """cam0=[1200.5 0 310.25; 0 1200.5 240.75; 0 0 1]
 cam1=[1200.5 0 342.75; 0 1200.5 240.75; 0 0 1]
@@ -74,6 +76,24 @@ def test_kitti_real_file_both_pairs() -> None:
     assert colour is not None
     assert colour["baseline_m"] == pytest.approx((45.38225 + 337.2877) / 718.856, rel=1e-6)
     StereoCalibration.from_dict(colour)
+
+
+def test_kitti_through_the_cli_with_the_colour_pair_and_the_raw_names(tmp_path: Path) -> None:
+    if not KITTI.exists():
+        pytest.skip(f"external data missing: {KITTI}")
+    rng = np.random.default_rng(8)
+    base = _texture(rng, 160, 256)
+    rc, out = _perceive(tmp_path, base[:, 16:240], base[:, 24:248], KITTI, "--kitti-cameras", "23",
+                        "--calib-format", "kitti")
+    assert rc == 0
+    scene = json.loads((out / "scene.json").read_text())
+    assert scene["inputs"]["calib_format"] == "kitti"
+    assert scene["calibration"]["baseline_m"] == pytest.approx((45.38225 + 337.2877) / 718.856, rel=1e-6)
+    # the raw data's calib_cam_to_cam.txt names them P_rect_00 .. P_rect_03, among other lines
+    raw = tmp_path / "calib_cam_to_cam.txt"
+    raw.write_text("calib_time: 09-Jan-2012 13:57:47\nS_00: 1.392000e+03 5.120000e+02\n" + "".join(
+        line.replace(f"P{i}:", f"P_rect_0{i}:") + "\n" for i, line in enumerate(KITTI.read_text().splitlines()[:4])))
+    assert read_calibration(raw).calibration["baseline_m"] == pytest.approx(0.5372, abs=5e-5)  # type: ignore[index]
 
 
 def test_kitti_missing_or_bad_projection_names_file_and_field(tmp_path: Path) -> None:
