@@ -83,12 +83,15 @@ def ground_images() -> dict[str, np.ndarray]:
     out: dict[str, np.ndarray] = {}
     for name in SKIMAGE_GREY + SKIMAGE_COLOUR:
         path = os.path.join(data_dir, name + ".png")
-        img = io.imread(path) if os.path.exists(path) else getattr(skimage.data, name)()
+        if not os.path.exists(path):  # only the files inside the wheel: skimage.data would download others
+            continue
+        img = io.imread(path)
         if img.ndim == 2:
             img = np.repeat(img[:, :, None], 3, axis=2)
         out[name] = np.ascontiguousarray(img[:, :, :3]).astype(np.uint8)
     for name, (src, rgb) in TINTS.items():
-        out[name] = _tint(out[src][:, :, 0], rgb)
+        if src in out:
+            out[name] = _tint(out[src][:, :, 0], rgb)
     for i in range(1, 7):
         p = MARS / f"spirit-0{i}l.png"
         if p.exists():
