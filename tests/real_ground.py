@@ -82,8 +82,9 @@ def ground_images() -> dict[str, np.ndarray]:
     data_dir = os.path.dirname(skimage.data.__file__)
     out: dict[str, np.ndarray] = {}
     for name in SKIMAGE_GREY + SKIMAGE_COLOUR:
-        path = os.path.join(data_dir, name + ".png")
-        if not os.path.exists(path):  # only the files inside the wheel: skimage.data would download others
+        paths = [os.path.join(data_dir, name + ext) for ext in (".png", ".jpg")]
+        path = next((q for q in paths if os.path.exists(q)), None)
+        if path is None:  # only the files inside the wheel: skimage.data would download others
             continue
         img = io.imread(path)
         if img.ndim == 2:
