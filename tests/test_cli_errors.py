@@ -1,0 +1,129 @@
+"""Every user error of the ``stereopath`` command line: exit status 2, one line on stderr naming the
+option, field or file (and what is allowed), no traceback, and no work done before the error.
+
+The table runs the commands in this process (``stereopath.cli.main``) with the work functions
+(``run_episode``, ``perceive``, the bench's episode function) replaced by ones that fail the test if
+called; two rows also run the real console entry point in a subprocess.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from stereopath import bench
+from stereopath.cli import main
+
+TESTS_DIR = Path(__file__).resolve().parent
+FAKE = "test_bench:fake_episode"
+
+
+def _no_work(*_: object, **__: object) -> None:
+    raise AssertionError("the command did work before rejecting its input")
+
+
+@pytest.fixture()
+def files(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> dict[str, str]:
+    """Paths the table refers to: a valid stereo pair and calibration, a regular file, a missing one."""
+    import stereopath.episode
+    import stereopath.perception
+
+    monkeypatch.setattr(stereopath.episode, "run_episode", _no_work)
+    monkeypatch.setattr(stereopath.perception, "perceive", _no_work)
+    img = np.random.default_rng(0).integers(0, 255, (64, 80, 3), dtype=np.uint8)
+    cv2.imwrite(str(tmp_path / "left.png"), img)
+    cv2.imwrite(str(tmp_path / "right.png"), img)
+    (tmp_path / "calib.json").write_text('{"fx": 80, "fy": 80, "cx": 40, "cy": 32, "baseline_m": 0.2, '
+                                         '"camera_height_m": 10}')
+    (tmp_path / "a_file").write_text("not a directory")
+    return {"DIR": str(tmp_path / "out"), "FILE": str(tmp_path / "a_file"), "UNDER_FILE": str(tmp_path / "a_file/x"),
+            "L": str(tmp_path / "left.png"), "R": str(tmp_path / "right.png"), "CAL": str(tmp_path / "calib.json"),
+            "MISSING": str(tmp_path / "missing.png"), "TMP": str(tmp_path)}
+
+
+EP = ["episode", "--seed", "0"]
+PC = ["perceive", "{L}", "{R}", "--calib", "{CAL}"]
+BE0 = ["bench", "--episode-fn", FAKE, "--planners", "astar", "--maps", "stereo", "--workers", "0", "--quiet",
+       "--figure-seeds", "0"]
+BE = [*BE0, "--seeds", "0-1"]
+
+#: (argv, what the one line must contain)
+CASES: list[tuple[list[str], list[str]]] = [
+    # episode: config overrides
+    ([*EP, "--set", "foo=1", "--out", "{DIR}"], ["foo", "image_noise_std"]),  # names the field, lists the fields
+    ([*EP, "--set", "baseline_m=abc", "--out", "{DIR}"], ["baseline_m", "abc"]),
+    ([*EP, "--set", "difficulty=hard", "--out", "{DIR}"], ["difficulty", "--difficulty", "paper_scene1"]),
+    ([*EP, "--set", "image_noise_std=-3", "--out", "{DIR}"], ["image_noise_std", "allowed"]),
+    ([*EP, "--set", "image_noise_std", "--out", "{DIR}"], ["--set", "FIELD=VALUE"]),
+    # episode: arguments
+    (["episode", "--seed", "-1", "--out", "{DIR}"], ["--seed", ">= 0"]),
+    (["episode", "--seed", "abc", "--out", "{DIR}"], ["--seed", "abc"]),
+    (["episode", "--out", "{DIR}"], ["--seed"]),
+    ([*EP, "--planner", "nope", "--out", "{DIR}"], ["--planner", "nope", "image_based"]),
+    ([*EP, "--difficulty", "brutal", "--out", "{DIR}"], ["--difficulty", "brutal", "easy"]),
+    # episode: outputs, checked before the episode runs
+    ([*EP, "--out", "{FILE}"], ["{FILE}", "not a directory"]),
+    ([*EP, "--out", "{UNDER_FILE}"], ["{UNDER_FILE}"]),
+    ([*EP, "--out", "/proc/stereopath_x"], ["/proc/stereopath_x"]),
+    # perceive
+    ([*PC, "--marker-id", "999", "--out", "{DIR}"], ["--marker-id", "999", "49"]),
+    ([*PC, "--marker-id", "-1", "--out", "{DIR}"], ["--marker-id", "49"]),
+    ([*PC, "--out", "{FILE}"], ["{FILE}", "not a directory"]),
+    ([*PC, "--out", "/proc/stereopath_x"], ["/proc/stereopath_x"]),
+    (["perceive", "{MISSING}", "{R}", "--calib", "{CAL}", "--out", "{DIR}"], ["{MISSING}"]),
+    (["perceive", "{L}", "{R}", "--calib", "{MISSING}", "--out", "{DIR}"], ["{MISSING}"]),
+    # bench
+    ([*BE, "--out", "{FILE}"], ["{FILE}", "not a directory"]),
+    ([*BE, "--out", "/proc/stereopath_x"], ["/proc/stereopath_x"]),
+    ([*BE, "--set", "difficulty=hard", "--out", "{DIR}"], ["difficulty", "--difficulty"]),
+    ([*BE, "--set", "foo=1", "--out", "{DIR}"], ["foo"]),
+    ([*BE, "--set", "baseline_m=abc", "--out", "{DIR}"], ["baseline_m", "abc"]),
+    ([*BE0, "--seeds", "0-99999999", "--out", "{DIR}"], ["--seeds", "100000000", "at most"]),
+    ([*BE, "--planners", "nope", "--episode-fn", "stereopath.episode:run_episode", "--out", "{DIR}"],
+     ["--planners", "nope"]),
+    ([*BE, "--workers", "-2", "--out", "{DIR}"], ["--workers"]),
+    (["bench", "--report-only", "--out", "{TMP}/nothing_here"], ["{TMP}/nothing_here"]),
+    # the command itself
+    (["nope"], ["nope", "episode"]),
+]
+
+
+def _fill(argv: list[str], files: dict[str, str]) -> list[str]:
+    return [a.format(**files) for a in argv]
+
+
+@pytest.mark.parametrize(("argv", "expect"), CASES, ids=[" ".join(c[0]) for c in CASES])
+def test_user_error_exits_2_with_one_line(argv: list[str], expect: list[str], files: dict[str, str],
+                                          capsys: pytest.CaptureFixture) -> None:
+    try:
+        code = main(_fill(argv, files))
+    except SystemExit as exc:
+        code = exc.code
+    captured = capsys.readouterr()
+    err = captured.err
+    assert code == 2, err
+    lines = err.strip("\n").splitlines()
+    assert len(lines) == 1, err
+    assert "Traceback" not in err
+    for text in _fill(expect, files):
+        assert text in lines[0], (text, lines[0])
+    # no results were written, nothing was run
+    assert not (Path(files["DIR"]) / bench.CSV_NAME).exists()
+    assert not (Path(files["DIR"]) / "metrics.json").exists()
+
+
+@pytest.mark.parametrize("argv", [[*EP, "--set", "foo=1", "--out", "{DIR}"],
+                                  [*BE0, "--seeds", "0-99999999", "--out", "{DIR}"]])
+def test_console_entry_point_one_line_exit_2(argv: list[str], files: dict[str, str]) -> None:
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(TESTS_DIR), os.environ.get("PYTHONPATH", "")])}
+    done = subprocess.run([sys.executable, "-m", "stereopath.cli", *_fill(argv, files)], env=env,
+                          capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2, done.stderr
+    assert len(done.stderr.strip("\n").splitlines()) == 1 and "Traceback" not in done.stderr, done.stderr
+    assert done.stdout == ""
