@@ -1,19 +1,80 @@
-"""The ``stereopath`` console script: one entry point, one subcommand per job."""
+"""The ``stereopath`` console script: one entry point, one subcommand per job.
+
+User errors (a bad option, a config override the env rejects, an output path that cannot take the
+results) end the command with exit status 2 and one line on stderr,
+``stereopath COMMAND: error: ...``, naming the option, field or file and what is allowed; no
+traceback. Subcommands raise :class:`UsageError` for them (argparse's own errors are shortened to
+the same one line); anything else is a bug and keeps its traceback. Outputs are checked (and the
+directory created) before any work, so a long run never ends in "cannot write".
+"""
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
+import tempfile
 from collections.abc import Sequence
+from pathlib import Path
+
+
+class UsageError(Exception):
+    """A user error: :func:`main` prints it as one line and returns exit status 2."""
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """An ArgumentParser whose errors are one line (no usage block): ``PROG: error: MESSAGE``."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        text = " ".join(str(message).split())
+        self.exit(2, f"{self.prog}: error: {text} (see {self.prog} --help)\n")
+
+
+def non_negative_int(text: str) -> int:
+    """argparse type: an integer >= 0."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer; allowed: integers >= 0") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"{value} is negative; allowed: integers >= 0")
+    return value
+
+
+def prepare_out_dir(path: Path | str, option: str = "--out", files: Sequence[str] = ()) -> Path:
+    """Create the output directory if missing and check that it takes files; UsageError if not.
+
+    Called before any work. ``files``: the names the command will write there; each one that
+    exists already must be a writable regular file (it is overwritten).
+    """
+    p = Path(path)
+    allowed = "give a writable directory (created if missing)"
+    if p.exists() and not p.is_dir():
+        raise UsageError(f"{option} {p}: exists and is not a directory; {allowed}")
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise UsageError(f"{option} {p}: cannot create the directory ({err.strerror or err}); {allowed}") from None
+    for name in files:
+        f = p / name
+        if f.is_dir() or (f.exists() and not os.access(f, os.W_OK)):
+            raise UsageError(f"{option} {p}: {name} there is {'a directory' if f.is_dir() else 'not writable'}; "
+                             f"the command writes it as a file")
+    try:
+        with tempfile.NamedTemporaryFile(dir=p, prefix=".stereopath_write_check_"):
+            pass
+    except OSError as err:
+        raise UsageError(f"{option} {p}: cannot write there ({err.strerror or err}); {allowed}") from None
+    return p
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="stereopath",
         description="StereoPath: a closed-loop PyBullet testbed for image-based, terrain-aware path planning "
         "(a UAV's stereo survey guides a UGV around hills, pits and boxes).",
     )
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=OneLineParser)
     from stereopath import bench_cmd, episode_cmd, perceive_cmd
 
     episode_cmd.add_parser(sub)
@@ -28,8 +89,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.command is None:
         parser.print_help()
         return 0
-    return int(args.func(args))
+    try:
+        return int(args.func(args))
+    except UsageError as err:
+        text = " ".join(str(err).split())
+        sys.stderr.write(f"stereopath {args.command}: error: {text}\n")
+        return 2
 
 
-if __name__ == "__main__":
-    sys.exit(main())
+if __name__ == "__main__":  # python -m stereopath.cli: run the imported module's main, so that the
+    from stereopath.cli import main as _main  # UsageError the subcommands raise is the one it catches
+
+    sys.exit(_main())

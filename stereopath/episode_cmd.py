@@ -3,9 +3,17 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import difflib
 import json
 import sys
 from pathlib import Path
+from typing import Any
+
+from stereopath.cli import UsageError, non_negative_int, prepare_out_dir
+
+#: the files ``episode`` writes into --out (episode.mp4 with --video)
+OUTPUT_FILES = ("metrics.json", "overlay.png", "trajectory.png")
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -18,7 +26,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         "pure pursuit) and write DIR/metrics.json, DIR/overlay.png (the paper's Figs. 6-9 style: corners, "
         "segment endpoints, plan, smoothed trajectory, driven trace) and DIR/trajectory.png (speed and heading).",
     )
-    p.add_argument("--seed", type=int, required=True, help="episode seed (reset(seed=...)); same seed, same run")
+    p.add_argument("--seed", type=non_negative_int, required=True,
+                   help="episode seed, an integer >= 0 (reset(seed=...)); same seed, same run")
     p.add_argument("--planner", default="image_based", choices=available_planners(),
                    help="planner name (default: image_based, the paper's algorithm with a clearance check)")
     p.add_argument("--map", dest="map_kind", default="stereo", choices=("stereo", "image"),
@@ -31,12 +40,20 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def parse_overrides(items: list[str]) -> dict:
-    out = {}
+def parse_overrides(items: list[str], option: str = "--set") -> dict[str, Any]:
+    """``["image_noise_std=4", "n_hills=[1,2]"]`` -> ``{"image_noise_std": 4, "n_hills": (1, 2)}``.
+
+    Values are JSON (lists become tuples); text that is not JSON stays a string, for the config to
+    judge. A malformed item or a field given twice raises :class:`UsageError`.
+    """
+    out: dict[str, Any] = {}
     for item in items:
-        if "=" not in item:
-            raise SystemExit(f"--set expects FIELD=VALUE, got {item!r}")
-        key, value = item.split("=", 1)
+        key, sep, value = item.partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise UsageError(f"{option} expects FIELD=VALUE (e.g. image_noise_std=4), got {item!r}")
+        if key in out:
+            raise UsageError(f"{option} {key}: given twice; give each field once")
         try:
             out[key] = json.loads(value)
         except json.JSONDecodeError:
@@ -46,8 +63,72 @@ def parse_overrides(items: list[str]) -> dict:
     return out
 
 
+def _expects(default: Any, annotation: str) -> str:
+    if isinstance(default, bool):
+        return "true or false"
+    if isinstance(default, int):
+        return "an integer"
+    if isinstance(default, float):
+        return "a number"
+    if isinstance(default, tuple):
+        return "a [min, max] pair, e.g. " + json.dumps(list(default))
+    if isinstance(default, str):
+        return "a string"
+    return f"a value of type {annotation}"
+
+
+def check_overrides(difficulty: str, overrides: dict[str, Any], option: str = "--set") -> None:
+    """Validate env config overrides against the preset, one field at a time, then together.
+
+    Every problem is a :class:`UsageError` naming the field and what it accepts: an unknown field
+    (with the list of fields), ``difficulty`` (chosen with --difficulty), a value the config rejects.
+    The config's own ``ValueError`` messages (they name the field and the allowed range) are kept;
+    an error that does not name the field (e.g. a ``TypeError`` from a comparison) is replaced by
+    the field's expected kind of value and the preset's value.
+    """
+    from stereopath.envs.config import DIFFICULTIES, StereoPathConfig, preset
+
+    fields = {f.name: f for f in dataclasses.fields(StereoPathConfig)}
+    base = preset(difficulty)
+    for key, value in overrides.items():
+        if key == "difficulty":
+            raise UsageError(f"{option} difficulty: the scene preset is not a field to override; choose it with "
+                             f"--difficulty (one of {', '.join(DIFFICULTIES)})")
+        if key not in fields:
+            close = difflib.get_close_matches(key, list(fields), n=1)
+            hint = f"; did you mean {close[0]}?" if close else ""
+            raise UsageError(f"{option} {key}: not a field of the env config{hint} fields: "
+                             + ", ".join(n for n in fields if n != "difficulty"))
+        try:
+            preset(difficulty, **{key: value})
+        except (TypeError, ValueError) as err:
+            default = getattr(base, key)
+            if isinstance(err, ValueError) and key in str(err):
+                raise UsageError(f"{option} {key}: {err}") from None
+            raise UsageError(f"{option} {key}={json.dumps(value) if _jsonable(value) else repr(value)}: "
+                             f"{key} expects {_expects(default, str(fields[key].type))} "
+                             f"(the {difficulty} preset's value: {default!r})") from None
+    try:
+        preset(difficulty, **overrides)
+    except (TypeError, ValueError) as err:  # a constraint between fields
+        given = ", ".join(f"{k}={v!r}" for k, v in overrides.items())
+        raise UsageError(f"{option} {given}: {err}") from None
+
+
+def _jsonable(value: Any) -> bool:
+    try:
+        json.dumps(value)
+    except (TypeError, ValueError):
+        return False
+    return True
+
+
 def run(args: argparse.Namespace) -> int:
-    from stereopath.episode import run_episode, write_outputs
+    from stereopath import episode
+
+    overrides = parse_overrides(args.overrides)
+    check_overrides(args.difficulty, overrides)
+    out = prepare_out_dir(args.out, files=OUTPUT_FILES + (("episode.mp4",) if args.video else ()))
 
     def progress(frac: float, text: str) -> None:
         bar = "#" * int(30 * min(frac, 1.0))
@@ -56,10 +137,10 @@ def run(args: argparse.Namespace) -> int:
 
     sys.stderr.write(f"episode seed={args.seed} planner={args.planner} map={args.map_kind} "
                      f"difficulty={args.difficulty}: perceiving and planning...\n")
-    metrics, rec = run_episode(args.seed, args.planner, args.map_kind, args.difficulty,
-                               env_kwargs=parse_overrides(args.overrides), video=args.video, progress=progress)
+    metrics, rec = episode.run_episode(args.seed, args.planner, args.map_kind, args.difficulty,
+                                       env_kwargs=overrides, video=args.video, progress=progress)
     sys.stderr.write("\n")
-    paths = write_outputs(metrics, rec, args.out, video=args.video)
+    paths = episode.write_outputs(metrics, rec, out, video=args.video)
     keys = ("success", "reason", "time_s", "path_length_m", "optimal_length_m", "barn_score", "collisions",
             "perception_s", "planning_s", "tracking_rmse_m", "localization_rmse_m", "wall_s")
     for k in keys:

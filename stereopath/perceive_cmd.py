@@ -13,12 +13,16 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import sys
 from pathlib import Path
 from typing import Any
 
 import cv2
 import numpy as np
+
+from stereopath.cli import UsageError, prepare_out_dir
+
+#: the files ``perceive`` writes into --out
+OUTPUT_FILES = ("disparity.npy", "depth.npy", "scene.json", "overlay.png")
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -37,7 +41,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                         "(default: the left camera's footprint on the ground)")
     p.add_argument("--stereo-preset", default="default", choices=("default", "paper"),
                    help="SGBM settings: default, or the paper's omega=50 / window 10")
-    p.add_argument("--marker-id", type=int, default=0, help="ArUco id of the start marker (default 0)")
+    p.add_argument("--marker-id", type=int, default=0,
+                   help="ArUco id of the start marker in the UGV's marker dictionary (default 0; DICT_4X4_50: 0-49)")
     p.set_defaults(func=run)
 
 
@@ -91,21 +96,32 @@ def draw_overlay(left_rgb: np.ndarray, scene: Any) -> np.ndarray:
     return img
 
 
-def run(args: argparse.Namespace) -> int:
-    from stereopath.perception import PerceptionConfig, UGVSpec, perceive, stereo_preset
+def check_marker_id(marker_id: int, dictionary: str) -> None:
+    """UsageError unless ``marker_id`` is an id of the ArUco ``dictionary`` (e.g. 0-49 in DICT_4X4_50)."""
+    n = int(cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, dictionary)).bytesList.shape[0])
+    if not 0 <= marker_id < n:
+        raise UsageError(f"--marker-id {marker_id}: not an id of the UGV's marker dictionary {dictionary}; "
+                         f"allowed 0-{n - 1}")
 
+
+def run(args: argparse.Namespace) -> int:
+    from stereopath import perception
+
+    check_marker_id(int(args.marker_id), perception.UGVSpec().marker_dictionary)
     try:
         left = _read_rgb(args.left)
         right = _read_rgb(args.right)
         calib = json.loads(Path(args.calib).read_text())
-        cfg = PerceptionConfig(arena_size_m=args.arena_size, stereo=stereo_preset(args.stereo_preset),
-                               ugv=UGVSpec(marker_id=int(args.marker_id)))
-        scene = perceive(left, right, calib, cfg)
-    except (ValueError, OSError, json.JSONDecodeError) as err:
-        print(f"stereopath perceive: error: {err}", file=sys.stderr)
-        return 2
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+        cfg = perception.PerceptionConfig(arena_size_m=args.arena_size,
+                                          stereo=perception.stereo_preset(args.stereo_preset),
+                                          ugv=perception.UGVSpec(marker_id=int(args.marker_id)))
+    except (ValueError, OSError) as err:  # json.JSONDecodeError is a ValueError
+        raise UsageError(str(err)) from None
+    out = prepare_out_dir(args.out, files=OUTPUT_FILES)
+    try:
+        scene = perception.perceive(left, right, calib, cfg)
+    except (ValueError, OSError) as err:  # json.JSONDecodeError is a ValueError
+        raise UsageError(str(err)) from None
     np.save(out / "disparity.npy", scene.disparity_px.astype(np.float32))
     np.save(out / "depth.npy", scene.depth_m.astype(np.float32))
     summary = scene.to_json_dict()
