@@ -28,7 +28,9 @@ import json
 import math
 import multiprocessing as mp
 import os
+import signal
 import sys
+import threading
 import time
 import traceback
 from collections.abc import Callable, Iterable, Iterator, Sequence
@@ -49,6 +51,11 @@ DEFAULT_EPISODE_FN = "stereopath.episode:run_episode"
 BACKENDS = ("local", "ray")
 #: Ray retries a task whose worker died this many times minus one, then it is a failed row
 MAX_WORKER_DEATHS = 2
+#: the most seeds, and the most episodes, one command takes (a bigger sweep: run it in parts into one DIR)
+MAX_SEEDS = 100_000
+MAX_JOBS = 100_000
+#: seconds the workers get to end (close their envs) after SIGTERM before they are killed
+WORKER_GRACE_S = 5.0
 
 EpisodeFn = Callable[..., tuple[dict[str, Any], Any]]
 
@@ -89,9 +96,14 @@ def row_key(row: dict[str, Any]) -> tuple[str, str, str, str, str]:
             str(row.get("settings") or "{}"))
 
 
-def parse_seeds(text: str) -> list[int]:
-    """``"0-49"``, ``"3"``, ``"0-4,10,20-22"`` -> sorted unique seeds; bad text raises ValueError."""
-    seeds: set[int] = set()
+def parse_seeds(text: str, max_seeds: int | None = None) -> list[int]:
+    """``"0-49"``, ``"3"``, ``"0-4,10,20-22"`` -> sorted unique seeds; bad text raises ValueError.
+
+    At most ``max_seeds`` (default :data:`MAX_SEEDS`) seeds: the count is taken from the ranges
+    before any is expanded, so ``0-99999999`` is refused at once instead of filling the memory.
+    """
+    limit = MAX_SEEDS if max_seeds is None else int(max_seeds)
+    ranges: list[tuple[int, int]] = []
     for part in str(text).split(","):
         part = part.strip()
         if not part:
@@ -102,15 +114,26 @@ def parse_seeds(text: str) -> list[int]:
                 lo, hi = int(lo_s), int(hi_s)
                 if lo > hi:
                     raise ValueError
-                seeds.update(range(lo, hi + 1))
             else:
-                seeds.add(int(part))
+                lo = hi = int(part)
         except ValueError:
             raise ValueError(f"--seeds: cannot read {part!r}; use e.g. 0-49 or 0,3,7-9 (integers >= 0)") from None
-    if not seeds:
+        ranges.append((lo, hi))
+    if not ranges:
         raise ValueError("--seeds: no seed given; use e.g. 0-49")
-    if min(seeds) < 0:
+    if min(lo for lo, _ in ranges) < 0:
         raise ValueError("--seeds: seeds must be integers >= 0")
+    count, reach = 0, -1
+    for lo, hi in sorted(ranges):  # the size of the union of the ranges
+        if hi > reach:
+            count += hi - max(lo, reach + 1) + 1
+            reach = hi
+    if count > limit:
+        raise ValueError(f"--seeds {text}: {count} seeds; at most {limit} in one command (run the range in parts "
+                         "into the same --out: each part adds its rows to the CSV)")
+    seeds: set[int] = set()
+    for lo, hi in ranges:
+        seeds.update(range(lo, hi + 1))
     return sorted(seeds)
 
 
@@ -194,6 +217,28 @@ def read_rows(csv_path: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(fh))
 
 
+def csv_columns_problem(path: Path, fields: Sequence[str] | None = None) -> str | None:
+    """Why a sweep cannot append to the CSV at ``path`` (None: it can, or it does not exist yet).
+
+    Read-only, so the command line can ask before any work.
+    """
+    path = Path(path)
+    fields = tuple(csv_fields() if fields is None else fields)
+    if not path.exists():
+        return None
+    if not path.is_file():
+        return f"{path} is not a regular file; the sweep writes its rows there"
+    with open(path, "rb") as fh:
+        first = fh.readline()
+    if not first.strip():
+        return None
+    header = next(csv.reader(io.StringIO(first.decode(errors="replace"))))
+    if tuple(header) != fields:
+        return (f"{path} has the columns {header}, not this version's {list(fields)}; "
+                "use another --out directory (or move the old CSV away)")
+    return None
+
+
 class CsvAppender:
     """Appends rows to episodes.csv, one write + flush + fsync per row; repairs a torn last line."""
 
@@ -214,14 +259,9 @@ class CsvAppender:
             cut = data.rfind(b"\n") + 1
             with open(self.path, "r+b") as fh:
                 fh.truncate(cut)
-            data = data[:cut]
-        if not data:
-            return
-        header = next(csv.reader(io.StringIO(data.split(b"\n", 1)[0].decode())))
-        if tuple(header) != self.fields:
-            raise ValueError(
-                f"{self.path} has the columns {header}, not this version's {list(self.fields)}; "
-                "use another --out directory (or move the old CSV away)")
+        problem = csv_columns_problem(self.path, self.fields)
+        if problem:
+            raise ValueError(problem)
 
     def _write_line(self, values: Sequence[str]) -> None:
         buf = io.StringIO()
@@ -383,6 +423,36 @@ class SweepResult:
     elapsed_s: float
 
 
+class SweepTerminated(BaseException):
+    """Raised in :func:`run_sweep`'s thread when the process gets SIGTERM (while a sweep runs in the
+    main thread with the default SIGTERM disposition): the pool is shut down, its workers end,
+    every finished row stays in the CSV. A BaseException, like KeyboardInterrupt, so that no
+    ``except Exception`` turns it into a failed row."""
+
+    def __init__(self, signum: int = signal.SIGTERM) -> None:
+        super().__init__(f"terminated by signal {signal.Signals(signum).name}")
+        self.signum = int(signum)
+
+
+@contextlib.contextmanager
+def _sigterm_raises() -> Iterator[None]:
+    """While the block runs, SIGTERM raises :class:`SweepTerminated` (main thread, default handler only:
+    a handler the caller installed is left alone)."""
+    if threading.current_thread() is not threading.main_thread() or \
+            signal.getsignal(signal.SIGTERM) is not signal.SIG_DFL:
+        yield
+        return
+
+    def handler(signum: int, _frame: Any) -> None:
+        raise SweepTerminated(signum)
+
+    previous = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
 class _Lock:
     """An exclusive lock on DIR, so two sweeps never append to one CSV at once."""
 
@@ -416,6 +486,15 @@ def run_sweep(jobs: Sequence[Job], out_dir: Path | str, *, episode_fn: EpisodeFn
 
     ``workers``: processes (local) or concurrent tasks (ray); None = all cores; 0 = run serially in
     this process (debugging). ``retry_failed`` first drops the CSV's failed rows so they run again.
+
+    Process lifecycle (local pool): the workers die with this process, even when it is SIGKILLed
+    (Linux: ``PR_SET_PDEATHSIG``; elsewhere a thread in each worker watches its parent), and with
+    them the multiprocessing resource tracker (it ends when the last process holding its pipe
+    does). SIGTERM (main thread, default disposition) and Ctrl-C shut the pool down: the workers
+    get SIGTERM (they close their envs), :data:`WORKER_GRACE_S` later SIGKILL, then
+    :class:`SweepTerminated` or KeyboardInterrupt propagates. Finished rows are in the CSV.
+    The workers are started by the calling thread, which must outlive them (it does: this
+    function returns only after the pool is shut down).
     """
     if backend not in BACKENDS:
         raise ValueError(f"--backend: {backend!r} is not one of {BACKENDS}")
@@ -426,7 +505,7 @@ def run_sweep(jobs: Sequence[Job], out_dir: Path | str, *, episode_fn: EpisodeFn
     csv_path = out / CSV_NAME
     fields = csv_fields()
     t0 = time.perf_counter()
-    with _Lock(out):
+    with _Lock(out), _sigterm_raises():
         if retry_failed:
             rewrite_without_failures(csv_path)
         appender = CsvAppender(csv_path, fields)
@@ -469,14 +548,66 @@ def run_sweep(jobs: Sequence[Job], out_dir: Path | str, *, episode_fn: EpisodeFn
 
 
 def _quiet_worker() -> None:
-    """Pool initializer: send the worker's C-level stdout (PyBullet's connect banner) to /dev/null,
-    so the progress bar stays readable; stderr (tracebacks) is kept."""
+    """Send the worker's C-level stdout (PyBullet's connect banner) to /dev/null, so the progress
+    bar stays readable; stderr (tracebacks) is kept."""
     try:
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, 1)
         os.close(devnull)
     except OSError:
         pass
+
+
+_PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
+
+
+def _die_with_parent(parent_pid: int) -> None:
+    """Make this (worker) process end when its parent does, however the parent ends.
+
+    Linux: ``prctl(PR_SET_PDEATHSIG, SIGKILL)``, so the kernel kills the worker when the parent
+    (strictly: the parent thread that started it) exits, even by SIGKILL, and even while the worker
+    is inside C code. SIGKILL rather than SIGTERM because a Python handler would have to wait for
+    the interpreter to run it. The parent may have died before the prctl: checked after it.
+    Elsewhere: a daemon thread that polls the parent's pid twice a second.
+    """
+    if sys.platform.startswith("linux"):
+        try:
+            import ctypes
+
+            libc = ctypes.CDLL(None, use_errno=True)
+            ok = libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0) == 0
+        except (OSError, AttributeError):
+            ok = False
+        if ok:
+            if os.getppid() != parent_pid:
+                os._exit(1)
+            return
+
+    def watch() -> None:
+        while os.getppid() == parent_pid:
+            time.sleep(0.5)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="stereopath-parent-watch", daemon=True).start()
+
+
+class _WorkerTerminated(SystemExit):
+    """SIGTERM in a worker (the pool shutting down): unwinds the episode so its env is closed. A
+    SystemExit, so that an idle worker (waiting for a job) just exits, without a traceback."""
+
+
+def _worker_sigterm(signum: int, _frame: Any) -> None:
+    raise _WorkerTerminated(128 + signum)
+
+
+def _init_worker(parent_pid: int) -> None:
+    """Pool initializer: quiet C stdout, die with the parent, leave Ctrl-C to the parent (it shuts
+    the pool down), and turn SIGTERM into an exception that unwinds the running episode."""
+    _die_with_parent(parent_pid)
+    _quiet_worker()
+    import_quietly("pybullet")
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, _worker_sigterm)
 
 
 def _pool_execute(job: Job, episode_fn: EpisodeFn | str | None, want_paths: bool,
@@ -486,8 +617,28 @@ def _pool_execute(job: Job, episode_fn: EpisodeFn | str | None, want_paths: bool
     Path(marker).touch()
     try:
         return execute_job(job, episode_fn, want_paths)
+    except _WorkerTerminated:  # the episode's finally blocks (env.close) have run: end the process
+        Path(marker).unlink(missing_ok=True)
+        os._exit(128 + int(signal.SIGTERM))
     finally:
         Path(marker).unlink(missing_ok=True)
+
+
+def _stop_pool(pool: ProcessPoolExecutor, grace_s: float = WORKER_GRACE_S) -> None:
+    """Shut a pool down now: cancel what has not started, SIGTERM the workers (running episodes
+    unwind and close their envs), SIGKILL those still alive ``grace_s`` later, and reap them all."""
+    procs = list((getattr(pool, "_processes", None) or {}).values())
+    pool.shutdown(wait=False, cancel_futures=True)
+    for p in procs:
+        if p.is_alive():
+            p.terminate()
+    deadline = time.monotonic() + grace_s
+    for p in procs:
+        p.join(max(0.0, deadline - time.monotonic()))
+    for p in procs:
+        if p.is_alive():
+            p.kill()
+            p.join(1.0)
 
 
 def _run_pool(todo: list[Job], episode_fn: EpisodeFn | str | None, workers: int, want_paths: bool,
@@ -511,7 +662,8 @@ def _run_pool(todo: list[Job], episode_fn: EpisodeFn | str | None, workers: int,
         """Run a batch; returns the jobs that were running when the pool broke (empty if it did not)."""
         for stale in marker_dir.iterdir():
             stale.unlink(missing_ok=True)
-        pool = ProcessPoolExecutor(max_workers=n_workers, mp_context=ctx, initializer=_quiet_worker)
+        pool = ProcessPoolExecutor(max_workers=n_workers, mp_context=ctx, initializer=_init_worker,
+                                   initargs=(os.getpid(),))
         futures: dict[Future, Job] = {
             pool.submit(_pool_execute, job, episode_fn, want_paths, str(marker(job))): job for job in batch}
         left = {job.key for job in batch}
@@ -531,8 +683,8 @@ def _run_pool(todo: list[Job], episode_fn: EpisodeFn | str | None, workers: int,
                         row, paths = {**failed_row(job, _error_text(exc)), **_key_cols(job)}, None
                     left.discard(job.key)
                     finish_once(job, row, paths)
-        except BaseException:
-            pool.shutdown(wait=False, cancel_futures=True)
+        except BaseException:  # SIGTERM (SweepTerminated), Ctrl-C, an error in finish(): no worker lives on
+            _stop_pool(pool)
             raise
         pool.shutdown(wait=True, cancel_futures=True)
         if not broken:
@@ -625,19 +777,32 @@ def save_scene(out_dir: Path, difficulty: str, settings: str, seed: int) -> Path
 
 
 @contextlib.contextmanager
-def _c_stdout_silenced() -> Iterator[None]:
-    """Point file descriptor 1 at /dev/null for the block (C libraries print there directly)."""
+def _c_stdout_silenced(fd: int = 1) -> Iterator[None]:
+    """Point file descriptor ``fd`` (1: stdout) at /dev/null for the block (C libraries print there directly)."""
     try:
-        sys.stdout.flush()
-        saved = os.dup(1)
+        (sys.stdout if fd == 1 else sys.stderr).flush()
+        saved = os.dup(fd)
         devnull = os.open(os.devnull, os.O_WRONLY)
-    except (OSError, ValueError):
+    except (OSError, ValueError, AttributeError):
         yield
         return
     try:
-        os.dup2(devnull, 1)
+        os.dup2(devnull, fd)
         yield
     finally:
-        os.dup2(saved, 1)
+        os.dup2(saved, fd)
         os.close(saved)
         os.close(devnull)
+
+
+def import_quietly(module: str) -> None:
+    """Import ``module`` with the C-level stderr silenced (pybullet prints its build time there on
+    import), so that a command's stderr holds only its own lines. An ImportError is left for the
+    real import to report."""
+    if module in sys.modules:
+        return
+    with _c_stdout_silenced(2):
+        try:
+            importlib.import_module(module)
+        except ImportError:
+            pass

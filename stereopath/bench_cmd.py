@@ -6,10 +6,13 @@ import argparse
 import json
 import math
 import shlex
+import signal
 import sys
 import time
 from pathlib import Path
 from typing import Any, TextIO
+
+from stereopath.cli import UsageError, prepare_out_dir
 
 DEFAULT_PLANNERS = "image_based,astar,prm"
 DEFAULT_MAPS = "stereo,image"
@@ -135,6 +138,10 @@ def run(args: argparse.Namespace) -> int:
     parser: argparse.ArgumentParser = args._parser
     out: Path = args.out
     if args.report_only:
+        if not out.is_dir():
+            raise UsageError(f"--out {out}: not a directory; --report-only reads DIR/{bench.CSV_NAME} of an "
+                             "earlier sweep")
+        prepare_out_dir(out, files=("summary.md",))
         try:
             files = report.write_report(out, figure_seeds=args.figure_seeds, paper=args.paper)
         except ValueError as err:
@@ -146,7 +153,10 @@ def run(args: argparse.Namespace) -> int:
 
     spec = _build(args, parser)
     jobs = spec.pop("jobs")
-    out.mkdir(parents=True, exist_ok=True)
+    prepare_out_dir(out, files=(bench.CSV_NAME, report.SWEEP_SPEC, "summary.md"))
+    problem = bench.csv_columns_problem(out / bench.CSV_NAME)
+    if problem:
+        raise UsageError(f"--out {out}: {problem}")
     previous = report.read_spec(out)
     _merge_spec(previous, spec)
     (out / report.SWEEP_SPEC).write_text(json.dumps(previous, indent=2))
@@ -162,6 +172,11 @@ def run(args: argparse.Namespace) -> int:
         sys.stderr.write(f"\nbench: interrupted; every finished episode is in {out / bench.CSV_NAME}. "
                          "Run the same command again to resume.\n")
         return 130
+    except bench.SweepTerminated as term:
+        sys.stderr.write(f"\nbench: terminated ({signal.Signals(term.signum).name}); the workers are stopped and "
+                         f"every finished episode is in {out / bench.CSV_NAME}. Run the same command again to "
+                         "resume.\n")
+        return 128 + term.signum
     except (ValueError, RuntimeError) as err:
         sys.stderr.write(f"bench: error: {err}\n")
         return 1
@@ -180,7 +195,7 @@ def _build(args: argparse.Namespace, parser: argparse.ArgumentParser) -> dict[st
     from stereopath import bench
     from stereopath.envs.config import DIFFICULTIES, preset
     from stereopath.episode import MAP_CHOICES
-    from stereopath.episode_cmd import parse_overrides
+    from stereopath.episode_cmd import check_overrides, parse_overrides
     from stereopath.planning.registry import available_planners
 
     if args.backend not in bench.BACKENDS:
@@ -203,7 +218,8 @@ def _build(args: argparse.Namespace, parser: argparse.ArgumentParser) -> dict[st
     if bad or not maps:
         parser.error(f"--maps: {', '.join(bad) or 'none given'}; choose from {', '.join(MAP_CHOICES)}")
     try:
-        seeds = bench.parse_seeds(args.seeds or (PAPER_SEEDS if args.paper else DEFAULT_SEEDS))
+        seeds = bench.parse_seeds(args.seeds or (PAPER_SEEDS if args.paper else DEFAULT_SEEDS),
+                                  max_seeds=bench.MAX_SEEDS)
     except ValueError as err:
         parser.error(str(err))
     if args.paper:
@@ -215,10 +231,7 @@ def _build(args: argparse.Namespace, parser: argparse.ArgumentParser) -> dict[st
         bad = [d for d in difficulties if d not in DIFFICULTIES]
         if bad or not difficulties:
             parser.error(f"--difficulty: {', '.join(bad) or 'none given'}; choose from {', '.join(DIFFICULTIES)}")
-    try:
-        base = parse_overrides(args.overrides)
-    except SystemExit as err:
-        parser.error(str(err))
+    base = parse_overrides(args.overrides)
     try:
         sweep = parse_sweep_params(args.sweep_param)
     except ValueError as err:
@@ -231,6 +244,7 @@ def _build(args: argparse.Namespace, parser: argparse.ArgumentParser) -> dict[st
     curves: dict[str, dict[str, list[list[Any]]]] = {}
     all_settings: set[str] = set()
     for difficulty in difficulties:
+        check_overrides(difficulty, base, "--set")
         try:
             canon = bench.canonical_settings(difficulty, base)
         except (TypeError, ValueError) as err:
@@ -238,10 +252,9 @@ def _build(args: argparse.Namespace, parser: argparse.ArgumentParser) -> dict[st
         base_settings[difficulty] = canon
         variants = [base]
         for field, values in sweep.items():
-            try:
-                base_value = getattr(preset(difficulty, **base), field)
-            except (TypeError, AttributeError):
-                parser.error(f"--sweep-param: {field!r} is not a field of the env config")
+            for v in values:
+                check_overrides(difficulty, {**base, field: v}, "--sweep-param")
+            base_value = getattr(preset(difficulty, **base), field)
             values = list(values) + ([base_value] if isinstance(base_value, (int, float)) else [])
             for v in values:
                 s = {**base, field: v}
@@ -253,6 +266,10 @@ def _build(args: argparse.Namespace, parser: argparse.ArgumentParser) -> dict[st
                 if c not in [pt[1] for pt in curve]:
                     curve.append([v, c])
                 variants.append(s)
+        n_jobs = len(jobs) + len(planners) * len(maps) * len(seeds) * len(variants)
+        if n_jobs > bench.MAX_JOBS:
+            parser.error(f"the sweep has {n_jobs} or more episodes (planners x maps x seeds x difficulties x "
+                         f"settings); at most {bench.MAX_JOBS} in one command (run it in parts into the same --out)")
         d_jobs = bench.make_jobs(planners, maps, seeds, [difficulty], variants)
         all_settings.update(j.settings for j in d_jobs)
         jobs += d_jobs

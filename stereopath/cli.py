@@ -84,6 +84,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    from stereopath.bench import import_quietly
+
+    import_quietly("pybullet")  # its build-time banner would be a second line on stderr
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.command is None:

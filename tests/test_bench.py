@@ -260,9 +260,11 @@ def test_cli_rejects_bad_input_naming_the_option(tmp_path: Path, capsys: pytest.
         (["--workers", "-2"], "--workers"),
     ]
     for extra, option in cases:
-        with pytest.raises(SystemExit) as exc:
-            main(["bench", "--out", str(tmp_path / "x"), *extra])
-        assert exc.value.code == 2
+        try:  # argparse-level errors exit, the others return: status 2 either way
+            code = main(["bench", "--out", str(tmp_path / "x"), *extra])
+        except SystemExit as exc:
+            code = exc.code
+        assert code == 2
         assert option in capsys.readouterr().err, extra
     assert not (tmp_path / "x" / bench.CSV_NAME).exists()
 

@@ -85,8 +85,7 @@ CASES: list[tuple[list[str], list[str]]] = [
     ([*BE, "--set", "foo=1", "--out", "{DIR}"], ["foo"]),
     ([*BE, "--set", "baseline_m=abc", "--out", "{DIR}"], ["baseline_m", "abc"]),
     ([*BE0, "--seeds", "0-99999999", "--out", "{DIR}"], ["--seeds", "100000000", "at most"]),
-    ([*BE, "--planners", "nope", "--episode-fn", "stereopath.episode:run_episode", "--out", "{DIR}"],
-     ["--planners", "nope"]),
+    (["bench", "--planners", "astar,nope", "--out", "{DIR}"], ["--planners", "nope", "image_based"]),
     ([*BE, "--workers", "-2", "--out", "{DIR}"], ["--workers"]),
     (["bench", "--report-only", "--out", "{TMP}/nothing_here"], ["{TMP}/nothing_here"]),
     # the command itself
@@ -127,3 +126,11 @@ def test_console_entry_point_one_line_exit_2(argv: list[str], files: dict[str, s
     assert done.returncode == 2, done.stderr
     assert len(done.stderr.strip("\n").splitlines()) == 1 and "Traceback" not in done.stderr, done.stderr
     assert done.stdout == ""
+
+
+def test_seed_count_is_taken_from_the_ranges_before_expanding() -> None:
+    assert bench.parse_seeds("0-9,5-14", max_seeds=15) == list(range(15))  # the union: 15 seeds
+    with pytest.raises(ValueError, match="16 seeds; at most 15"):
+        bench.parse_seeds("0-9,5-14,20", max_seeds=15)
+    with pytest.raises(ValueError, match=f"at most {bench.MAX_SEEDS}"):
+        bench.parse_seeds("0-999999999999")  # refused without building the list
