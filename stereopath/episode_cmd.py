@@ -77,14 +77,29 @@ def _expects(default: Any, annotation: str) -> str:
     return f"a value of type {annotation}"
 
 
+def _same_kind(value: Any, default: Any) -> bool:
+    """Whether ``value`` is the kind of value the field's preset ``default`` is (None: unknown, yes)."""
+    if default is None:
+        return True
+    if isinstance(default, bool):
+        return isinstance(value, bool)
+    if isinstance(default, int):
+        return isinstance(value, int) and not isinstance(value, bool)
+    if isinstance(default, float):
+        return isinstance(value, (int, float)) and not isinstance(value, bool)
+    if isinstance(default, tuple):
+        return isinstance(value, tuple) and len(value) == len(default)
+    return isinstance(value, type(default))
+
+
 def check_overrides(difficulty: str, overrides: dict[str, Any], option: str = "--set") -> None:
     """Validate env config overrides against the preset, one field at a time, then together.
 
     Every problem is a :class:`UsageError` naming the field and what it accepts: an unknown field
     (with the list of fields), ``difficulty`` (chosen with --difficulty), a value the config rejects.
-    The config's own ``ValueError`` messages (they name the field and the allowed range) are kept;
-    an error that does not name the field (e.g. a ``TypeError`` from a comparison) is replaced by
-    the field's expected kind of value and the preset's value.
+    A value of another kind than the preset's (a string for a number) is reported with the kind the
+    field expects and the preset's value; otherwise the config's own message is kept, prefixed
+    with the field given.
     """
     from stereopath.envs.config import DIFFICULTIES, StereoPathConfig, preset
 
@@ -103,11 +118,13 @@ def check_overrides(difficulty: str, overrides: dict[str, Any], option: str = "-
             preset(difficulty, **{key: value})
         except (TypeError, ValueError) as err:
             default = getattr(base, key)
-            if isinstance(err, ValueError) and key in str(err):
+            shown = json.dumps(value) if _jsonable(value) else repr(value)
+            if not _same_kind(value, default):
+                raise UsageError(f"{option} {key}={shown}: {key} expects {_expects(default, str(fields[key].type))} "
+                                 f"(the {difficulty} preset's value: {default!r})") from None
+            if key in str(err):
                 raise UsageError(f"{option} {key}: {err}") from None
-            raise UsageError(f"{option} {key}={json.dumps(value) if _jsonable(value) else repr(value)}: "
-                             f"{key} expects {_expects(default, str(fields[key].type))} "
-                             f"(the {difficulty} preset's value: {default!r})") from None
+            raise UsageError(f"{option} {key}={shown}: {err}") from None
     try:
         preset(difficulty, **overrides)
     except (TypeError, ValueError) as err:  # a constraint between fields

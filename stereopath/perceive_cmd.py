@@ -47,9 +47,15 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _read_rgb(path: Path) -> np.ndarray:
-    img = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    """The image at ``path`` as RGB; ValueError naming the file if it cannot be read or decoded.
+    (Read as bytes and decoded, so that OpenCV logs no warning line of its own.)"""
+    try:
+        data = np.fromfile(str(path), dtype=np.uint8)
+    except OSError as err:
+        raise ValueError(f"cannot read image {path}: {err.strerror or err}") from None
+    img = cv2.imdecode(data, cv2.IMREAD_COLOR) if data.size else None
     if img is None:
-        raise ValueError(f"cannot read image {path}")
+        raise ValueError(f"cannot read image {path}: not an image OpenCV decodes (PNG, JPEG, ...)")
     return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
 
 

@@ -42,9 +42,11 @@ def files(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> dict[str, str]:
     (tmp_path / "calib.json").write_text('{"fx": 80, "fy": 80, "cx": 40, "cy": 32, "baseline_m": 0.2, '
                                          '"camera_height_m": 10}')
     (tmp_path / "a_file").write_text("not a directory")
+    (tmp_path / "garbage.png").write_bytes(b"not a PNG")
     return {"DIR": str(tmp_path / "out"), "FILE": str(tmp_path / "a_file"), "UNDER_FILE": str(tmp_path / "a_file/x"),
             "L": str(tmp_path / "left.png"), "R": str(tmp_path / "right.png"), "CAL": str(tmp_path / "calib.json"),
-            "MISSING": str(tmp_path / "missing.png"), "TMP": str(tmp_path)}
+            "MISSING": str(tmp_path / "missing.png"), "TMP": str(tmp_path),
+            "GARBAGE": str(tmp_path / "garbage.png")}
 
 
 EP = ["episode", "--seed", "0"]
@@ -61,6 +63,9 @@ CASES: list[tuple[list[str], list[str]]] = [
     ([*EP, "--set", "difficulty=hard", "--out", "{DIR}"], ["difficulty", "--difficulty", "paper_scene1"]),
     ([*EP, "--set", "image_noise_std=-3", "--out", "{DIR}"], ["image_noise_std", "allowed"]),
     ([*EP, "--set", "image_noise_std", "--out", "{DIR}"], ["--set", "FIELD=VALUE"]),
+    ([*EP, "--set", "n_hills=[1,2,3]", "--out", "{DIR}"], ["n_hills", "pair"]),
+    ([*EP, "--set", "control_hz=0", "--out", "{DIR}"], ["control_hz"]),
+    ([*EP, "--set", "image_noise_std=1", "--set", "image_noise_std=2", "--out", "{DIR}"], ["image_noise_std", "twice"]),
     # episode: arguments
     (["episode", "--seed", "-1", "--out", "{DIR}"], ["--seed", ">= 0"]),
     (["episode", "--seed", "abc", "--out", "{DIR}"], ["--seed", "abc"]),
@@ -78,6 +83,7 @@ CASES: list[tuple[list[str], list[str]]] = [
     ([*PC, "--out", "/proc/stereopath_x"], ["/proc/stereopath_x"]),
     (["perceive", "{MISSING}", "{R}", "--calib", "{CAL}", "--out", "{DIR}"], ["{MISSING}"]),
     (["perceive", "{L}", "{R}", "--calib", "{MISSING}", "--out", "{DIR}"], ["{MISSING}"]),
+    (["perceive", "{GARBAGE}", "{R}", "--calib", "{CAL}", "--out", "{DIR}"], ["{GARBAGE}"]),
     # bench
     ([*BE, "--out", "{FILE}"], ["{FILE}", "not a directory"]),
     ([*BE, "--out", "/proc/stereopath_x"], ["/proc/stereopath_x"]),
