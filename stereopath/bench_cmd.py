@@ -211,6 +211,11 @@ def _build(args: argparse.Namespace, parser: argparse.ArgumentParser) -> dict[st
         bad = [p for p in planners if p not in known]
         if bad:
             parser.error(f"--planners: unknown planner(s) {', '.join(bad)}; available: {', '.join(known)}")
+    else:  # here, not as a failed row per episode in the workers
+        try:
+            bench.resolve_episode_fn(args.episode_fn)
+        except (ImportError, ValueError) as err:
+            parser.error(f"--episode-fn {args.episode_fn}: {err} (give MODULE:FUNCTION, importable here)")
     if not planners:
         parser.error("--planners: no planner given")
     maps = _split(args.maps or (PAPER_MAPS if args.paper else DEFAULT_MAPS))

@@ -93,6 +93,8 @@ CASES: list[tuple[list[str], list[str]]] = [
     ([*BE0, "--seeds", "0-99999999", "--out", "{DIR}"], ["--seeds", "100000000", "at most"]),
     (["bench", "--planners", "astar,nope", "--out", "{DIR}"], ["--planners", "nope", "image_based"]),
     ([*BE, "--workers", "-2", "--out", "{DIR}"], ["--workers"]),
+    ([*BE, "--episode-fn", "no_such_module_xyz:run", "--out", "{DIR}"], ["--episode-fn", "no_such_module_xyz"]),
+    ([*BE, "--episode-fn", "test_bench:no_such_fn", "--out", "{DIR}"], ["--episode-fn", "no_such_fn"]),
     (["bench", "--report-only", "--out", "{TMP}/nothing_here"], ["{TMP}/nothing_here"]),
     # the command itself
     (["nope"], ["nope", "episode"]),
