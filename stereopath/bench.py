@@ -757,10 +757,10 @@ def save_scene(out_dir: Path, difficulty: str, settings: str, seed: int) -> Path
     import stereopath  # noqa: F401  (registers StereoPath-v0)
 
     kwargs = Job(seed, "", "", difficulty, settings).env_kwargs()
-    with _c_stdout_silenced():  # PyBullet's connect banner
+    with _c_output_silenced():  # PyBullet's connect banner
         env = gym.make("StereoPath-v0", difficulty=difficulty, **kwargs)
     try:
-        with _c_stdout_silenced():
+        with _c_output_silenced():
             obs, info = env.reset(seed=int(seed))
         cal = info["calibration"]
         truth = env.unwrapped.ground_truth()
@@ -777,7 +777,7 @@ def save_scene(out_dir: Path, difficulty: str, settings: str, seed: int) -> Path
 
 
 @contextlib.contextmanager
-def _c_stdout_silenced(fd: int = 1) -> Iterator[None]:
+def _c_output_silenced(fd: int = 1) -> Iterator[None]:
     """Point file descriptor ``fd`` (1: stdout) at /dev/null for the block (C libraries print there directly)."""
     try:
         (sys.stdout if fd == 1 else sys.stderr).flush()
@@ -801,7 +801,7 @@ def import_quietly(module: str) -> None:
     real import to report."""
     if module in sys.modules:
         return
-    with _c_stdout_silenced(2):
+    with _c_output_silenced(2):
         try:
             importlib.import_module(module)
         except ImportError:

@@ -126,7 +126,7 @@ def run(args: argparse.Namespace) -> int:
     out = prepare_out_dir(args.out, files=OUTPUT_FILES)
     try:
         scene = perception.perceive(left, right, calib, cfg)
-    except (ValueError, OSError) as err:  # json.JSONDecodeError is a ValueError
+    except (ValueError, OSError) as err:  # e.g. an invalid calibration
         raise UsageError(str(err)) from None
     np.save(out / "disparity.npy", scene.disparity_px.astype(np.float32))
     np.save(out / "depth.npy", scene.depth_m.astype(np.float32))
