@@ -12,7 +12,7 @@ import time
 from pathlib import Path
 from typing import Any, TextIO
 
-from stereopath.cli import UsageError, prepare_out_dir
+from stereopath.cli import UsageError, prepare_out_dir, user_errors_exit_2
 
 DEFAULT_PLANNERS = "image_based,astar,prm"
 DEFAULT_MAPS = "stereo,image"
@@ -132,6 +132,7 @@ class ProgressBar:
 
 
 # --- the command --------------------------------------------------------------------------------------
+@user_errors_exit_2("bench")
 def run(args: argparse.Namespace) -> int:
     from stereopath import bench, report
 

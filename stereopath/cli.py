@@ -11,15 +11,40 @@ directory created) before any work, so a long run never ends in "cannot write".
 from __future__ import annotations
 
 import argparse
+import functools
 import os
 import sys
 import tempfile
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 
 class UsageError(Exception):
     """A user error: :func:`main` prints it as one line and returns exit status 2."""
+
+
+def _print_usage_error(command: str, err: UsageError) -> int:
+    text = " ".join(str(err).split())
+    sys.stderr.write(f"stereopath {command}: error: {text}\n")
+    return 2
+
+
+def user_errors_exit_2(command: str) -> Callable[[Callable[[argparse.Namespace], int]],
+                                                  Callable[[argparse.Namespace], int]]:
+    """Decorate a subcommand's ``run(args)``: a :class:`UsageError` becomes the one line and status 2
+    (also when ``run`` is called directly, not through :func:`main`)."""
+
+    def wrap(run: Callable[[argparse.Namespace], int]) -> Callable[[argparse.Namespace], int]:
+        @functools.wraps(run)
+        def checked(args: argparse.Namespace) -> int:
+            try:
+                return run(args)
+            except UsageError as err:
+                return _print_usage_error(command, err)
+
+        return checked
+
+    return wrap
 
 
 class OneLineParser(argparse.ArgumentParser):
@@ -94,10 +119,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0
     try:
         return int(args.func(args))
-    except UsageError as err:
-        text = " ".join(str(err).split())
-        sys.stderr.write(f"stereopath {args.command}: error: {text}\n")
-        return 2
+    except UsageError as err:  # a subcommand without the decorator
+        return _print_usage_error(args.command, err)
 
 
 if __name__ == "__main__":  # python -m stereopath.cli: run the imported module's main, so that the

@@ -10,7 +10,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from stereopath.cli import UsageError, non_negative_int, prepare_out_dir
+from stereopath.cli import UsageError, non_negative_int, prepare_out_dir, user_errors_exit_2
 
 #: the files ``episode`` writes into --out (episode.mp4 with --video)
 OUTPUT_FILES = ("metrics.json", "overlay.png", "trajectory.png")
@@ -140,6 +140,7 @@ def _jsonable(value: Any) -> bool:
     return True
 
 
+@user_errors_exit_2("episode")
 def run(args: argparse.Namespace) -> int:
     from stereopath import episode
 

@@ -19,7 +19,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from stereopath.cli import UsageError, prepare_out_dir
+from stereopath.cli import UsageError, prepare_out_dir, user_errors_exit_2
 
 #: the files ``perceive`` writes into --out
 OUTPUT_FILES = ("disparity.npy", "depth.npy", "scene.json", "overlay.png")
@@ -110,6 +110,7 @@ def check_marker_id(marker_id: int, dictionary: str) -> None:
                          f"allowed 0-{n - 1}")
 
 
+@user_errors_exit_2("perceive")
 def run(args: argparse.Namespace) -> int:
     from stereopath import perception
 
