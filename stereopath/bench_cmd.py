@@ -43,7 +43,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                    help=f"comma-separated planner names (default {DEFAULT_PLANNERS}; 'all' = every available one, "
                    "OMPL ones included when installed)")
     p.add_argument("--maps", default=None, help=f"comma-separated maps: stereo, image (default {DEFAULT_MAPS})")
-    p.add_argument("--seeds", default=None, help=f"seeds, e.g. 0-49 or 0,3,7-9 (default {DEFAULT_SEEDS})")
+    p.add_argument("--seeds", default=None,
+                   help=f"seeds, e.g. 0-49 or 0,3,7-9 (default {DEFAULT_SEEDS}; at most 100000 seeds and 100000 "
+                   "episodes per command: run a bigger sweep in parts into the same --out)")
     p.add_argument("--difficulty", default=None,
                    help="scene preset, or a comma-separated list of them (default: default)")
     p.add_argument("--workers", type=int, default=None,
