@@ -262,10 +262,12 @@ def test_cli_refuses_bad_specs_in_one_line_before_any_episode(plugin_dir: Path, 
     ]
     for args, option, value in cases:
         out = tmp_path / "x"
-        with pytest.raises(SystemExit) as exc:
-            main([*args, "--out", str(out)])
+        try:  # a user error is status 2, returned by main() or raised by argparse
+            code = main([*args, "--out", str(out)])
+        except SystemExit as exc:
+            code = exc.code
         err = capsys.readouterr().err
-        assert exc.value.code == 2, args
+        assert code == 2, args
         lines = [ln for ln in err.splitlines() if ln.strip()]
         assert len(lines) == 1 and option in lines[0] and value in lines[0], err
         assert not (out / bench.CSV_NAME).exists()
