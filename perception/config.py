@@ -72,7 +72,7 @@ class StereoParams:
     block_size_px: int = 3
     p1_per_px: int = 4  # P1 = p1_per_px * block_size^2
     p2_per_px: int = 16  # P2 = p2_per_px * block_size^2
-    uniqueness_ratio: int = 10
+    uniqueness_ratio: int = 15
     disp12_max_diff_px: int = 1  # SGBM's internal left-right consistency check
     mode: str = "sgbm_3way"
     downscale: int = 1  # 2: SGBM at half resolution, the sub-pixel step at full resolution
@@ -88,7 +88,14 @@ class StereoParams:
     min_texture: float = 4.0  # mean squared x-gradient [grey^2] a window needs (scaled by the noise)
     textureless_segments: bool = True  # silhouette stereo on untextured regions (boxes, discs)
     min_segment_area_px: int = 60
-    flat_band_px: int = 2  # rim around unmatched flat regions left out of the height map
+    flat_band_px: int = 0  # > 0: unmatched untextured regions and a rim this wide are left out (0: kept)
+    penalty_per_noise_grey: float = 6.0  # P1 per px at least this x the image noise [grey] (P2 in proportion)
+    max_penalty_factor: float = 3.0  # ... and at most this x p1_per_px
+    speckle_window_px: int = 100  # SGBM's speckle filter: blobs up to this many px ... (0: off)
+    speckle_range_px: int = 2  # ... differing from their surroundings by more than this are removed
+    keep_untextured: bool = True  # too little texture for the sub-pixel step: SGBM's value kept, not refined
+    fill_max_gap_px: int = 8  # row gaps up to this long between agreeing ends are interpolated (0: off)
+    fill_max_diff_px: float = 1.0  # ... when their ends differ by at most this much
     epipolar_check: bool = True  # sparse vertical-offset check between the views
     epipolar_correction: bool = True  # warp the right image to remove a measured vertical offset
 
@@ -126,6 +133,12 @@ class StereoParams:
         _num("min_texture", self.min_texture, 0.0, 1e6)
         _num("min_segment_area_px", self.min_segment_area_px, 4, 10**7, integer=True)
         _num("flat_band_px", self.flat_band_px, 0, 100, integer=True)
+        _num("penalty_per_noise_grey", self.penalty_per_noise_grey, 0.0, 1000.0)
+        _num("max_penalty_factor", self.max_penalty_factor, 1.0, 1000.0)
+        _num("speckle_window_px", self.speckle_window_px, 0, 10**6, integer=True)
+        _num("speckle_range_px", self.speckle_range_px, 0, 1000, integer=True)
+        _num("fill_max_gap_px", self.fill_max_gap_px, 0, 1000, integer=True)
+        _num("fill_max_diff_px", self.fill_max_diff_px, 0.0, 100.0)
 
 
 @dataclass(frozen=True)

@@ -111,3 +111,29 @@ def components_with_stats(mask_u8: np.ndarray, connectivity: int = 8) -> tuple[i
     stats = np.empty((int(n), 5), np.int32)
     _label_stats(labels, int(n), stats)
     return int(n), labels, stats
+
+
+@njit(cache=True, nogil=True)
+def fill_scanline_gaps(disp: np.ndarray, max_gap_px: int, max_diff_px: float, filled: np.ndarray) -> int:
+    """Fill, in place along each row, runs of NaN no longer than ``max_gap_px`` whose two ends
+    (finite) differ by at most ``max_diff_px``: linearly between the ends. A gap between two
+    different surfaces (an occlusion shadow: the ends differ by the depth jump) or at the row's
+    ends stays NaN. ``filled`` (bool, same shape) is set where a value was filled; returns how many."""
+    rows, cols = disp.shape
+    n = 0
+    for r in range(rows):
+        last = -1  # column of the last finite value
+        for c in range(cols):
+            v = disp[r, c]
+            if not np.isfinite(v):
+                continue
+            gap = c - last - 1
+            if last >= 0 and 0 < gap <= max_gap_px:
+                a = disp[r, last]
+                if abs(v - a) <= max_diff_px:
+                    for k in range(1, gap + 1):
+                        disp[r, last + k] = a + (v - a) * np.float32(k / (gap + 1))
+                        filled[r, last + k] = True
+                        n += 1
+            last = c
+    return n

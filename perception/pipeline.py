@@ -52,7 +52,7 @@ from stereopath.perception.grid import GridSpec
 from stereopath.perception.groundplane import GroundPlane, fit_ground_plane
 from stereopath.perception.heightmap import HeightMap, build_height_map
 from stereopath.perception.image_map import GridPixels, grid_pixels, occupancy_grid, saturated_mask
-from stereopath.perception.kernels import combine_disparity
+from stereopath.perception.kernels import combine_disparity, fill_scanline_gaps
 from stereopath.perception.markers import MarkerDetection, StartPose, check_size, find_start, locate_marker, start_pose
 from stereopath.perception.noise import noise_sigma
 from stereopath.perception.runtime import blas_threads, opencv_threads, retain_freed_memory
@@ -236,6 +236,8 @@ def _seg_band(seg: Any, sp: Any, d_ground: float, roi4: tuple[int, int, int, int
     v0, v1, u0, u1 = roi4
     win = (slice(v0, v1), slice(u0, u1))
     hw = max(sp.subpixel_window_px) // 2
+    if sp.flat_band_px <= 0:
+        return untrusted_band(replace(seg, labels=seg.labels[win]), d_ground, hw)
     flat_band = cv2.dilate((seg.flat[win] & ~np.isfinite(seg.disparity_px[win])).astype(np.uint8),
                            np.ones((2 * sp.flat_band_px + 1, 2 * sp.flat_band_px + 1), np.uint8)) > 0
     return untrusted_band(replace(seg, labels=seg.labels[win]), d_ground, hw) | flat_band
@@ -297,11 +299,10 @@ class _SideTask:
 
     def __call__(self, left: np.ndarray, right: np.ndarray, gray_l: np.ndarray, gray_r: np.ndarray,
                  drange: DisparityRange, sp: Any, roi4: tuple[int, int, int, int],
-                 d_ground: float | None, max_error_px: float) -> _SideResult:
+                 d_ground: float | None, max_error_px: float, sigma_n: float) -> _SideResult:
         try:
             t0 = time.perf_counter()
             v0, v1, u0, u1 = roi4
-            sigma_n = noise_sigma(gray_l[v0:v1, u0:u1])
             # HSV only where the monocular stages look (their window); zero elsewhere
             hsv = np.zeros(left.shape, np.uint8)
             hsv[v0:v1, u0:u1] = cv2.cvtColor(np.ascontiguousarray(left[v0:v1, u0:u1]), cv2.COLOR_RGB2HSV_FULL)
@@ -513,7 +514,10 @@ def _perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any
     # result is the one of the sequential order (check, correct, match) either way.
     pool = _executor() if cfg.parallel else None
     d_ground_known = transform.fx * transform.baseline_m / max(cam_h, 1e-6) if cam_h is not None else None
-    side_args = (left, right, gray_l, gray_r, drange, sp, roi4, d_ground_known, cfg.max_epipolar_error_px)
+    # the image noise first: SGBM's penalties follow it
+    sigma_n = noise_sigma(gray_l[v0:v1, u0:u1])
+    t = tick("noise", t)
+    side_args = (left, right, gray_l, gray_r, drange, sp, roi4, d_ground_known, cfg.max_epipolar_error_px, sigma_n)
     side_task = _SideTask()
     side_future = pool.submit(side_task, *side_args) if pool is not None else None
     mono_futures = [pool.submit(_after_side, part, side_task, left, gray_l, transform, cfg, roi4)
@@ -530,7 +534,7 @@ def _perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any
 
     # disparity ----------------------------------------------------------------------------------------
     # (in parallel, speculatively on the right image as given)
-    raw = sgbm_disparity(gray_l, side.gray_r if side is not None else gray_r, drange, sp, roi5)
+    raw = sgbm_disparity(gray_l, side.gray_r if side is not None else gray_r, drange, sp, roi5, sigma_n)
     t = tick("sgbm", t)
     if side_future is not None:
         # waited for in order, never run here instead: the monocular parts queued behind it read
@@ -538,7 +542,7 @@ def _perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any
         first = side_task.epipolar.result()
         t = tick("wait_epipolar", t)
         if first.gray_r is not gray_r:  # the check re-aligned the right image: match it again
-            raw = sgbm_disparity(gray_l, first.gray_r, drange, sp, roi5)
+            raw = sgbm_disparity(gray_l, first.gray_r, drange, sp, roi5, sigma_n)
             t = tick("sgbm", t)
         right, gray_r, sigma_n = first.right, first.gray_r, first.sigma_n
     else:
@@ -549,7 +553,8 @@ def _perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any
         # in two bands of rows: the second goes to the second thread, and comes back here if that
         # thread is still busy when the first is done (the same bands either way)
         sub_args = (gray_l, gray_r, raw, sp.subpixel_window_px, min_texture, sp.subpixel_smoothing_px)
-        sub_kw = {"max_step_px": 1.0 if sp.downscale == 1 else 1.5, "iterations": sp.subpixel_iterations}
+        sub_kw = {"max_step_px": 1.0 if sp.downscale == 1 else 1.5, "iterations": sp.subpixel_iterations,
+                  "keep_untextured": sp.keep_untextured}
         if pool is not None:
             first, *rest = row_bands(roi4, _SUBPIXEL_BANDS)
             later = [pool.submit(refine_band, *sub_args, band, **sub_kw) for band in rest]
@@ -563,6 +568,12 @@ def _perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any
     else:
         disp, med_res = raw, float("nan")
     t = tick("subpixel", t)
+    filled_px = np.zeros(shape, bool)
+    if sp.fill_max_gap_px > 0:
+        if disp is raw:
+            disp = raw.copy()
+        fill_scanline_gaps(disp, sp.fill_max_gap_px, sp.fill_max_diff_px, filled_px)
+    t = tick("fill", t)
     if side is None:
         assert side_future is not None
         side = side_future.result()

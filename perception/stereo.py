@@ -73,17 +73,38 @@ def arena_roi(bbox_uv: tuple[float, float, float, float] | None, image_shape: tu
     return v0, v1, u0_crop, u0, u1
 
 
+def penalties(params: StereoParams, noise_grey: float = 0.0) -> tuple[int, int]:
+    """SGBM's smoothness penalties (P1, P2) for the block size and the measured image noise.
+
+    Per pixel of the block, P1 is ``p1_per_px`` or ``penalty_per_noise_grey`` x the noise,
+    whichever is larger, up to ``max_penalty_factor`` x ``p1_per_px``, and P2 keeps the configured
+    ratio to it: the matching cost of a window
+    fluctuates in proportion to the noise, and a penalty below that fluctuation lets noise pick
+    disparity jumps (measured: on the Middlebury Teddy and KITTI pairs, noise 3.2 and 2.0 grey
+    levels, the noise-free renders' P1 = 4 per px doubled the bad pixels). The renders (about
+    0.5 grey) keep the configured values; the cap keeps a very noisy image's relief (stronger
+    smoothing lowered the height noise that the traversability thresholds follow, and with it
+    their precision, on the render with 8 grey levels of noise).
+    """
+    bs2 = params.block_size_px * params.block_size_px
+    p1 = min(max(float(params.p1_per_px), params.penalty_per_noise_grey * max(float(noise_grey), 0.0)),
+             params.max_penalty_factor * params.p1_per_px)
+    p2 = p1 * params.p2_per_px / max(params.p1_per_px, 1)
+    return int(round(p1 * bs2)), int(round(p2 * bs2))
+
+
 def sgbm_disparity(left_gray: np.ndarray, right_gray: np.ndarray, rng: DisparityRange, params: StereoParams,
-                   roi: tuple[int, int, int, int, int] | None = None) -> np.ndarray:
+                   roi: tuple[int, int, int, int, int] | None = None, noise_grey: float = 0.0) -> np.ndarray:
     """Float32 disparity [px] of the left image, NaN where SGBM found none (full image size).
 
     ``roi`` = (v0, v1, u0_crop, u0, u1) from :func:`arena_roi`: only that window is matched; pixels
-    outside it are NaN. With ``params.downscale`` = 2 the pair is matched at half resolution
+    outside it are NaN. ``noise_grey``: the image noise, for :func:`penalties`; SGBM's own speckle
+    filter runs with ``params.speckle_window_px`` / ``speckle_range_px``. With ``params.downscale`` = 2 the pair is matched at half resolution
     (area-averaged) and the disparity brought back to full resolution (values doubled), for the
     sub-pixel step to finish at full resolution.
     """
     if params.downscale > 1:
-        return _sgbm_downscaled(left_gray, right_gray, rng, params, roi)
+        return _sgbm_downscaled(left_gray, right_gray, rng, params, roi, noise_grey)
     h, w = left_gray.shape
     if roi is None:
         roi = (0, h, 0, 0, w)
@@ -91,11 +112,12 @@ def sgbm_disparity(left_gray: np.ndarray, right_gray: np.ndarray, rng: Disparity
     if v1 - v0 < params.block_size_px or u1 - uc < rng.num_disparities + params.block_size_px:
         return np.full((h, w), np.nan, np.float32)
     bs = params.block_size_px
+    p1, p2 = penalties(params, noise_grey)
     matcher = cv2.StereoSGBM_create(
         minDisparity=rng.min_disparity, numDisparities=rng.num_disparities, blockSize=bs,
-        P1=params.p1_per_px * bs * bs, P2=params.p2_per_px * bs * bs,
-        disp12MaxDiff=params.disp12_max_diff_px, uniquenessRatio=params.uniqueness_ratio,
-        speckleWindowSize=0, speckleRange=0, preFilterCap=63, mode=_MODES[params.mode],
+        P1=p1, P2=p2, disp12MaxDiff=params.disp12_max_diff_px, uniquenessRatio=params.uniqueness_ratio,
+        speckleWindowSize=params.speckle_window_px, speckleRange=params.speckle_range_px, preFilterCap=63,
+        mode=_MODES[params.mode],
     )
     lc = np.ascontiguousarray(left_gray[v0:v1, uc:u1])
     rc = np.ascontiguousarray(right_gray[v0:v1, uc:u1])
@@ -128,7 +150,7 @@ def _fixed_to_disparity(raw: np.ndarray, col0: int, v0: int, u0: int, min_fixed:
 
 
 def _sgbm_downscaled(left_gray: np.ndarray, right_gray: np.ndarray, rng: DisparityRange, params: StereoParams,
-                     roi: tuple[int, int, int, int, int] | None) -> np.ndarray:
+                     roi: tuple[int, int, int, int, int] | None, noise_grey: float = 0.0) -> np.ndarray:
     h, w = left_gray.shape
     f = int(params.downscale)
     if roi is None:
@@ -143,7 +165,7 @@ def _sgbm_downscaled(left_gray: np.ndarray, right_gray: np.ndarray, rng: Dispari
     lo = int(math.floor(rng.min_disparity / f))
     num = max(16, int(math.ceil((rng.max_disparity / f - lo + 1) / 16.0)) * 16)
     coarse = DisparityRange(lo, num, rng.source)
-    small = sgbm_disparity(lc, rc, coarse, _full_res(params), None)
+    small = sgbm_disparity(lc, rc, coarse, _full_res(params), None, noise_grey)
     # back to full resolution: a coarse pixel i covers fine pixels f*i .. f*i + f-1 (centre f*i + (f-1)/2)
     big = cv2.resize(np.nan_to_num(small, nan=-1.0), (u1c - uc, v1 - v0), interpolation=cv2.INTER_LINEAR)
     near = cv2.resize(np.isfinite(small).astype(np.uint8), (u1c - uc, v1 - v0), interpolation=cv2.INTER_NEAREST)

@@ -140,15 +140,20 @@ def _lk_update(d: np.ndarray, sum_eg: np.ndarray, sum_gg: np.ndarray, max_step: 
 
 @njit(cache=True, nogil=True)
 def _accept(d: np.ndarray, d0: np.ndarray, valid: np.ndarray, sum_gg: np.ndarray, min_energy: float,
-            max_step: float, ok: np.ndarray, low: np.ndarray) -> None:
-    """ok = valid, textured (sum g^2 >= min_energy) and moved by at most max_step; low = untextured."""
+            max_step: float, ok: np.ndarray, low: np.ndarray, keep_low: bool) -> None:
+    """ok = valid, textured (sum g^2 >= min_energy) and moved by at most max_step; low = untextured.
+    With ``keep_low`` an untextured valid pixel keeps SGBM's value (``d`` = ``d0`` there) and is ok."""
     rows, cols = d.shape
     e_min = np.float32(min_energy)
     for r in range(rows):
         for c in range(cols):
             lo = sum_gg[r, c] < e_min
             low[r, c] = lo
-            ok[r, c] = valid[r, c] and not lo and abs(d[r, c] - d0[r, c]) <= max_step
+            if keep_low and lo and valid[r, c]:
+                d[r, c] = d0[r, c]
+                ok[r, c] = True
+            else:
+                ok[r, c] = valid[r, c] and not lo and abs(d[r, c] - d0[r, c]) <= max_step
 
 
 @njit(cache=True, nogil=True)
@@ -274,7 +279,8 @@ def row_bands(roi: tuple[int, int, int, int], n: int) -> list[tuple[int, int, in
 def refine_disparity(left: np.ndarray, right: np.ndarray, disparity_px: np.ndarray, window_px: tuple[int, int],
                      min_texture: float, smoothing_px: int, roi: tuple[int, int, int, int] | None = None,
                      max_step_px: float = 1.0, iterations: int = 1, with_residual: bool = True,
-                     exclude_px: np.ndarray | None = None, bands: int = 1) -> RefinedDisparity:
+                     exclude_px: np.ndarray | None = None, bands: int = 1, keep_untextured: bool = False
+                     ) -> RefinedDisparity:
     """Refine ``disparity_px`` (float32, NaN invalid) of the pair (grey images of one shape).
 
     ``roi`` = (v0, v1, u0, u1) limits the work to a window (outside stays as given, unrefined).
@@ -286,12 +292,14 @@ def refine_disparity(left: np.ndarray, right: np.ndarray, disparity_px: np.ndarr
     ``bands`` > 1 computes the window in that many bands of rows (:func:`refine_band`), each with
     its own margin of image rows; a band's pixels see the same image rows as in one pass, and only
     the last bits of the running window sums (and which rows sample the residual) depend on the
-    bands. perceive() runs the bands on its two threads.
+    bands. perceive() runs the bands on its two threads. ``keep_untextured``: a pixel whose window
+    lacks texture keeps SGBM's value (unrefined) instead of becoming invalid.
     """
     h, w = left.shape
     full = roi if roi is not None else (0, h, 0, w)
     parts = [refine_band(left, right, disparity_px, window_px, min_texture, smoothing_px, b, max_step_px,
-                         iterations, with_residual, exclude_px) for b in row_bands(full, max(int(bands), 1))]
+                         iterations, with_residual, exclude_px, keep_untextured)
+             for b in row_bands(full, max(int(bands), 1))]
     return merge_bands(disparity_px, parts, with_residual)
 
 
@@ -313,8 +321,8 @@ def merge_bands(disparity_px: np.ndarray, parts: list[RefinedBand], with_residua
 
 def refine_band(left: np.ndarray, right: np.ndarray, disparity_px: np.ndarray, window_px: tuple[int, int],
                 min_texture: float, smoothing_px: int, roi: tuple[int, int, int, int], max_step_px: float = 1.0,
-                iterations: int = 1, with_residual: bool = True, exclude_px: np.ndarray | None = None
-                ) -> RefinedBand:
+                iterations: int = 1, with_residual: bool = True, exclude_px: np.ndarray | None = None,
+                keep_untextured: bool = False) -> RefinedBand:
     """The sub-pixel step on the window ``roi`` = (v0, v1, u0, u1) alone (arguments as for
     :func:`refine_disparity`): its sums read the image rows and columns around it too."""
     h, w = left.shape
@@ -345,7 +353,7 @@ def refine_band(left: np.ndarray, right: np.ndarray, disparity_px: np.ndarray, w
         _box_sum(gg, wx, wy, sum_gg)
         d = _lk_update(d, sum_eg, sum_gg, max_step_px, d_bufs[it % 2])
     ok, low = ws.array("ok", shape, np.bool_), ws.array("low", shape, np.bool_)
-    _accept(d, d0, valid, sum_gg, float(np.float32(min_texture * n)), max_step_px, ok, low)
+    _accept(d, d0, valid, sum_gg, float(np.float32(min_texture * n)), max_step_px, ok, low, keep_untextured)
     # residual left after the last update, on every 4th row (a statistic, not a map)
     vals = _residuals(e, sum_eg, sum_gg, ok, wx, wy, 4) if with_residual else np.zeros(0, np.float32)
     d_new = _smooth_rows(d, ok, smoothing_px if smoothing_px > 1 else 1, 0.5, s)  # s is free again

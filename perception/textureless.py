@@ -66,6 +66,41 @@ def _all_channels_within(grad: np.ndarray, tolerance: float, out: np.ndarray) ->
             out[r, c] = g <= tolerance
 
 
+WHITE_SHARE = 0.9  # white noise gives sqrt(8/9) = 0.94 (see untextured_regions)
+QUANTISATION_GREY = 1.0  # a region varying by at most this much inside is flat whatever its spectrum
+
+
+def untextured_regions(rgb: np.ndarray, labels: np.ndarray, n: int) -> np.ndarray:
+    """Per label (bool, ``n``): is the region untextured -- flat up to quantisation or noise?
+
+    Inside each region (eroded by one pixel, away from its outline) the grey level's standard
+    deviation s and that of its 3x3 high-pass h = I - box3(I) are measured. White noise of any
+    level gives h / s = sqrt(1 - 1/9) = 0.94; smooth shading or fine texture (what real
+    photographs show in their "flat" regions) puts most of its variance at low frequencies, so
+    h / s is smaller (0.2-0.88 measured on the Middlebury and KITTI pairs). A region is untextured
+    when s <= QUANTISATION_GREY or h / s >= WHITE_SHARE: a flat-lit surface plus sensor noise,
+    nothing for area matching to hold on. (Measured, not tuned to a scene: the threshold is the
+    white-noise value minus 5 %.)
+    """
+    g = cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2GRAY).astype(np.float32) if rgb.ndim == 3 \
+        else rgb.astype(np.float32)
+    hp = g - cv2.blur(g, (3, 3), borderType=cv2.BORDER_REPLICATE)
+    inner = cv2.erode((labels > 0).astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
+    inner &= cv2.erode(labels.astype(np.float32), np.ones((3, 3), np.uint8)) == \
+        cv2.dilate(labels.astype(np.float32), np.ones((3, 3), np.uint8))  # one label in the 3x3
+    lab = labels[inner].astype(np.int64)
+    cnt = np.bincount(lab, minlength=n).astype(np.float64)
+    gv, hv = g[inner].astype(np.float64), hp[inner].astype(np.float64)
+    s1, s2 = np.bincount(lab, gv, minlength=n), np.bincount(lab, gv * gv, minlength=n)
+    h2 = np.bincount(lab, hv * hv, minlength=n)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        var = np.maximum(s2 / cnt - (s1 / cnt) ** 2, 0.0)
+        hvar = h2 / cnt
+        share = np.sqrt(hvar / var)
+    ok = (cnt > 0) & ((np.sqrt(var) <= QUANTISATION_GREY) | (share >= WHITE_SHARE))
+    return ok[:n]
+
+
 def _row_ends(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """For each row: has-any, first and last True column."""
     any_ = mask.any(axis=1)
@@ -83,7 +118,10 @@ def segment_disparity(left_rgb: np.ndarray, right_rgb: np.ndarray, d_min: float,
     interest; segments touching its border (e.g. the sky-like background around the arena) are
     skipped, as are segments below ``min_area_px`` or without a partner in the right image.
     With image noise (``noise_grey`` > 1.5 grey levels) flatness is tested on a 5x5 median of the
-    images, and a segment must vary inside by no more than 2 x the noise (noise alone, no texture).
+    images. A region counts as untextured only when :func:`untextured_regions` says so (it varies
+    inside by at most one grey level, or its variation is white noise); smooth shading -- the
+    "flat" regions of real photographs, where area matching does find the surface -- is left to
+    area matching, and neither matched nor reported in ``flat``.
     """
     raw_left = left_rgb
     if noise_grey > 1.5:
@@ -105,16 +143,13 @@ def segment_disparity(left_rgb: np.ndarray, right_rgb: np.ndarray, d_min: float,
     x_, y_, bw_, bh_, area_ = (stats_l[:, i] for i in range(5))
     big = area_ >= min_area_px
     big[0] = False
+    big &= untextured_regions(raw_left[v0:v1, u0:u1], lab_l, n_l)
     # one pixel wider: the 3x3 flatness test misses a flat region's own rim
     flat_out[v0:v1, u0:u1] = cv2.dilate(label_lookup(big, lab_l).astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
-    cand = np.flatnonzero((area_ >= min_area_px) & (x_ > 0) & (y_ > 0) & (x_ + bw_ < cols_c) & (y_ + bh_ < rows_c))
+    cand = np.flatnonzero(big & (x_ > 0) & (y_ > 0) & (x_ + bw_ < cols_c) & (y_ + bh_ < rows_c))
     for k in cand[cand > 0]:
         x, y, bw, bh, area = (int(v) for v in stats_l[k])
         sub_l = lab_l[y:y + bh, x:x + bw] == k
-        if noise_grey > 1.5:
-            inner = raw_left[v0 + y:v0 + y + bh, u0 + x:u0 + x + bw][sub_l].astype(np.float32)
-            if float(inner.std(axis=0).max()) > 2.0 * noise_grey:
-                continue  # smooth texture, not a flat surface
         # the right image's window where the partner can be: the segment shifted by the disparity
         # range (plus a 2-px rim for the flatness test), searched on its own
         ur0 = max(x + u0 - int(np.ceil(d_max)) - 3, 0)
