@@ -24,7 +24,10 @@ from numba import njit
 
 def hough_segments(edges: np.ndarray, threshold: int, min_length_px: float, max_gap_px: float,
                    max_length_px: float, max_segments: int) -> np.ndarray:
-    """(M, 2, 2) segments [[ua, va], [ub, vb]] in pixels."""
+    """(M, 2, 2) segments [[ua, va], [ub, vb]] in pixels (none when a length is not a finite
+    non-negative number, e.g. a ground scale that could not be measured)."""
+    if not all(math.isfinite(v) and v >= 0 for v in (min_length_px, max_gap_px, max_length_px)):
+        return np.zeros((0, 2, 2))
     # any non-zero pixel is an edge pixel to HoughLinesP
     img = np.ascontiguousarray(edges).view(np.uint8) if edges.dtype == np.bool_ else edges.astype(np.uint8)
     found = cv2.HoughLinesP(img, 1.0, math.pi / 180.0, int(threshold),

@@ -57,7 +57,7 @@ from stereopath.perception.markers import MarkerDetection, StartPose, check_size
 from stereopath.perception.noise import noise_sigma
 from stereopath.perception.runtime import blas_threads, opencv_threads, retain_freed_memory
 from stereopath.perception.scene import Reliability, SceneFeatures, SceneModel
-from stereopath.perception.stereo import DisparityRange, arena_roi, derive_range, sgbm_disparity
+from stereopath.perception.stereo import DisparityRange, arena_roi, derive_range, penalties, sgbm_disparity
 from stereopath.perception.subpixel import merge_bands, refine_band, refine_disparity, row_bands
 from stereopath.perception.textureless import segment_disparity, untrusted_band
 from stereopath.perception.traversability import TraversabilityMap, traversability
@@ -327,12 +327,15 @@ def _after_side(part: Any, side: _SideTask, left: np.ndarray, gray: np.ndarray, 
 
 
 def _disparity_features(combined: np.ndarray, roi4: tuple[int, int, int, int], d_lo: float, span: float,
-                        interior: np.ndarray, f: Any, focal_baseline: float
-                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
+                        interior: np.ndarray, f: Any, focal_baseline: float, doffs_px: float = 0.0,
+                        filled: np.ndarray | None = None
+                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
     """From the final disparity: I(p) (5x5 median), its validity (5x5 median), FAST corners on it
     inside the arena's interior, its Canny edges there (in the window ``roi4`` only), the depth [m]
     (float32, NaN outside the matched window and where invalid); and the time taken. Corners and
-    edges lie in the interior, well inside the window, so the window is all that is searched."""
+    edges lie in the interior, well inside the window, so the window is all that is searched.
+    Depth is Z = f B / (d + doffs) (``doffs``: the principal points' offset, Middlebury's; NaN where
+    d + doffs <= 0); the confidence is :func:`disparity_confidence`."""
     t0 = time.perf_counter()
     v0, v1, u0, u1 = roi4
     shape = combined.shape
@@ -349,9 +352,42 @@ def _disparity_features(combined: np.ndarray, roi4: tuple[int, int, int, int], d
     dvalid_s[win] = cv2.medianBlur(dvalid.astype(np.uint8) * 255, 5) > 0
     disp_edges_w = canny_edges(dsmooth_w, None, 0.0, f.canny_low, f.canny_high) & inside
     depth = np.full(shape, np.nan, np.float32)
+    d_w = combined[win] + np.float32(doffs_px)
     with np.errstate(divide="ignore", invalid="ignore"):
-        depth[win] = np.float32(focal_baseline) / combined[win]
-    return dsmooth, dvalid_s, disp_corners, disp_edges_w, depth, time.perf_counter() - t0
+        depth[win] = np.where(d_w > 0, np.float32(focal_baseline) / d_w, np.float32(np.nan))
+    conf = disparity_confidence(combined, filled)
+    return dsmooth, dvalid_s, disp_corners, disp_edges_w, depth, conf, time.perf_counter() - t0
+
+
+CONFIDENCE_WINDOW_PX = 15  # side of the neighbourhood of disparity_confidence
+
+
+def disparity_confidence(disparity_px: np.ndarray, filled: np.ndarray | None = None,
+                         window_px: int = CONFIDENCE_WINDOW_PX) -> np.ndarray:
+    """Per-pixel confidence in [0, 1] of a disparity image (float32; 0 where it is NaN).
+
+    c = f / (1 + s): f = the share of valid disparities in the window around the pixel, s = their
+    standard deviation [px]. Wrong disparities come in the places this measures: beside holes
+    (occlusions, rejected matches: f low) and where the disparity scatters (mismatches, object
+    borders: s high); a surface matched throughout reads f = 1 and s small. Values filled across a
+    scanline gap count half. Measured on the real pairs with ground truth: the more confident half
+    of the covered pixels holds well under half the overall share of bad pixels
+    (tests/test_perception_real.py, benchmarks/perception_real.py).
+    """
+    valid = np.isfinite(disparity_px)
+    x = np.where(valid, disparity_px, np.float32(0.0)).astype(np.float32)
+    vf = valid.astype(np.float32)
+    k = (int(window_px), int(window_px))
+    n = cv2.boxFilter(vf, -1, k, normalize=False, borderType=cv2.BORDER_CONSTANT)
+    s1 = cv2.boxFilter(x, -1, k, normalize=False, borderType=cv2.BORDER_CONSTANT)
+    s2 = cv2.boxFilter(x * x, -1, k, normalize=False, borderType=cv2.BORDER_CONSTANT)
+    nn = np.maximum(n, 1.0)
+    mean = s1 / nn
+    std = np.sqrt(np.maximum(s2 / nn - mean * mean, 0.0))
+    conf = (n / float(k[0] * k[1])) / (1.0 + std)
+    if filled is not None:
+        conf = np.where(filled, 0.5 * conf, conf)
+    return np.where(valid, conf, 0.0).astype(np.float32)
 
 
 def _image_side(saturated: np.ndarray, edges: np.ndarray, goal_px: np.ndarray, ugv_px: np.ndarray,
@@ -585,7 +621,7 @@ def _perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any
     t = tick("wait_segments", t)
 
     if cam_h is None:
-        vals = disp[np.isfinite(disp)]
+        vals = disp[np.isfinite(disp) & (disp > 0)]  # zero disparity: infinitely far, no height
         if vals.size < 100:
             cam_h = 1.0
         else:
@@ -608,6 +644,12 @@ def _perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any
     else:
         combined[win] = disp[win]
         n_valid = int(np.count_nonzero(np.isfinite(combined[win]) & arena_px[win]))
+    # the contract of disparity.npy / depth.npy: a finite positive disparity or NaN (zero and
+    # negative disparities -- points at or beyond infinity -- carry no depth)
+    nonpos = combined[win] <= 0
+    if nonpos.any():
+        combined[win][nonpos] = np.nan
+        n_valid = int(np.count_nonzero(np.isfinite(combined[win]) & arena_px[win]))
     valid_fraction = float(n_valid) / n_arena
 
     # the disparity image I(p), its FAST corners and Canny edges need only the final disparity: the
@@ -620,7 +662,8 @@ def _perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any
     # features inside the arena only, away from its outline (the edge of the survey, not an obstacle)
     interior = cv2.erode(arena_px.astype(np.uint8), np.ones((2 * margin + 1, 2 * margin + 1), np.uint8)) > 0
     focal_baseline = transform.fx * transform.baseline_m
-    dfeat_args = (combined, roi4, d_lo, span, interior, f, focal_baseline)
+    doffs_px = float(getattr(cal, "doffs", None) or 0.0)  # [px] (calibration field, if the format has one)
+    dfeat_args = (combined, roi4, d_lo, span, interior, f, focal_baseline, doffs_px, filled_px)
     dfeat_future = pool.submit(_disparity_features, *dfeat_args) if pool is not None else None
     t = tick("features_corners", t)
 
@@ -731,8 +774,8 @@ def _perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any
     t = tick("pose", t)
 
     # features ------------------------------------------------------------------------------------------
-    dsmooth, dvalid_s, disp_corners, disp_edges_w, depth, t_dfeat = _collect(dfeat_future, _disparity_features,
-                                                                             *dfeat_args)
+    dsmooth, dvalid_s, disp_corners, disp_edges_w, depth, confidence, t_dfeat = _collect(
+        dfeat_future, _disparity_features, *dfeat_args)
     timings["features_corners"] = timings.get("features_corners", 0.0) + t_dfeat
     t = tick("wait_features", t)
     img_corners = mono["image_corners"]
@@ -822,11 +865,65 @@ def _perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any
                               tmap.noise_m if tmap is not None else float("nan"), height_source, tuple(flags))
     status["reliability"] = "ok" if not flags else "unreliable: " + ", ".join(flags)
     t = tick("reliability", t)
+    stages = _stages(cfg, cal, height_source, epi, seg, int(filled_px.sum()), relevelled, plane, tmap, marker,
+                     start, goal, mono, features, sigma_n)
     timings["total"] = time.perf_counter() - t_all
 
     return SceneModel(grid, hm.height_m, hm.measured, hm.silhouette, hm.filled, obstacles, tmap, image_occ,
                       features, start, start_error, goal, goal_error, plane, transform, combined, depth, drange,
-                      reliability, status, timings, cfg)
+                      reliability, status, timings, cfg, confidence, stages)
+
+
+def _stages(cfg: PerceptionConfig, cal: StereoCalibration, height_source: str, epi: Any, seg: Any, n_filled: int,
+            relevelled: tuple[float, float] | None, plane: GroundPlane | None, tmap: TraversabilityMap | None,
+            marker: MarkerDetection | None, start: StartPose | None, goal: GoalDetection | None,
+            mono: dict[str, Any], features: SceneFeatures, sigma_n: float) -> dict[str, str]:
+    """Which stages ran (and what they found) and why the others were skipped: ``scene.stages``."""
+    sp = cfg.stereo
+    off = "skipped: switched off in the configuration"
+    out: dict[str, str] = {}
+    if not sp.epipolar_check:
+        out["epipolar_check"] = off
+    elif epi is None:
+        out["epipolar_check"] = "skipped: no features to track"
+    else:
+        out["epipolar_check"] = (f"ran: median |dv| {epi.median_abs_dv_px:.2f} px"
+                                 + (", right image re-aligned" if epi.corrected else ""))
+    p1, p2 = penalties(sp, sigma_n)
+    out["sgbm"] = (f"ran: block {sp.block_size_px}, P1 {p1}, P2 {p2} (image noise {sigma_n:.1f} grey), "
+                   f"speckle filter {sp.speckle_window_px} px / {sp.speckle_range_px} px")
+    out["subpixel"] = "ran" + (" (untextured pixels keep SGBM's value)" if sp.keep_untextured else "") \
+        if sp.subpixel else off
+    out["scanline_fill"] = f"ran: {n_filled} px filled" if sp.fill_max_gap_px > 0 else off
+    if not sp.textureless_segments:
+        out["untextured_segments"] = off
+    else:
+        out["untextured_segments"] = f"ran: {len(seg.segments) if seg is not None else 0} segments matched"
+    out["camera_height"] = ("from the calibration" if height_source == "calibration" else
+                            "estimated from the median disparity: the calibration has no camera_height_m or left_pose")
+    out["height_map"] = "ran" if plane is not None else "ran: too few measured cells for a ground plane"
+    if height_source != "calibration":
+        out["ground_relevel"] = "skipped: no camera height in the calibration (nothing to re-level against)"
+    elif not cfg.maps.relevel_ground:
+        out["ground_relevel"] = off
+    elif plane is None:
+        out["ground_relevel"] = "skipped: no ground plane"
+    else:
+        out["ground_relevel"] = "ran: disparities rescaled onto Z = 0" if relevelled is not None else \
+            "ran: the ground plane lies at Z = 0, nothing rescaled"
+    out["traversability"] = "ran" if tmap is not None else "skipped: no ground plane"
+    out["marker"] = "ran: found" if marker is not None else f"ran: no marker ({mono['marker_reason']})"
+    if marker is not None and start is None:
+        out["start_pose"] = "skipped: the marker's pose failed its checks"
+    else:
+        out["start_pose"] = "ran" if start is not None else "skipped: no marker"
+    out["goal"] = "ran: found" if goal is not None else f"ran: no circle ({mono['goal_reason']})"
+    out["features"] = (f"ran: {len(features.image_corners_px)} image corners, {len(features.disparity_corners_px)} "
+                       f"disparity corners, {len(features.segments_px)} segments")
+    out["corner_elimination"] = "ran: against " + (" and ".join(
+        k for k, v in (("the start", start), ("the goal", goal)) if v is not None) or "the ground plane's level "
+        "(no start, no goal)")
+    return out
 
 
 def detect_start(image: np.ndarray, calibration: Mapping[str, Any], config: PerceptionConfig | None = None,

@@ -112,7 +112,9 @@ class SceneModel:
     flags; ``valid`` = measured | silhouette. ``obstacles``: the traversability grid (True = not
     traversable, not inflated); ``image_occupancy``: the paper's single-image grid. ``start`` /
     ``goal`` are None when not found, with ``start_error`` / ``goal_error`` saying why.
-    ``status`` maps each stage to "ok" or its failure reason; ``timings_s`` each stage's time [s] (stages
+    ``status`` maps each stage to "ok" or its failure reason; ``stages`` says which stages ran
+    and why the others were skipped; ``confidence`` is the disparity's per-pixel confidence;
+    ``timings_s`` each stage's time [s] (stages
     on the second thread overlap the others; ``wait_*`` is time this thread spent waiting for it).
     """
 
@@ -138,6 +140,10 @@ class SceneModel:
     status: dict[str, str]
     timings_s: dict[str, float]
     config: PerceptionConfig = field(repr=False)
+    # per pixel in [0, 1], 0 where the disparity is NaN (pipeline.disparity_confidence)
+    confidence: np.ndarray | None = field(default=None, repr=False)
+    # each stage: "ran: ..." or "skipped: why" (no camera height, no marker, no circle, switched off)
+    stages: dict[str, str] = field(default_factory=dict)
 
     # --- convenience ---------------------------------------------------------------------------
     @property
@@ -186,6 +192,7 @@ class SceneModel:
         tm = self.traversability
         out = {
             "status": dict(self.status),
+            "stages": dict(self.stages),
             "start": None if self.start is None else self.start.to_dict(),
             "start_error": self.start_error,
             "goal": None if self.goal is None else self.goal.to_dict(),

@@ -99,7 +99,8 @@ def sgbm_disparity(left_gray: np.ndarray, right_gray: np.ndarray, rng: Disparity
 
     ``roi`` = (v0, v1, u0_crop, u0, u1) from :func:`arena_roi`: only that window is matched; pixels
     outside it are NaN. ``noise_grey``: the image noise, for :func:`penalties`; SGBM's own speckle
-    filter runs with ``params.speckle_window_px`` / ``speckle_range_px``. With ``params.downscale`` = 2 the pair is matched at half resolution
+    filter runs with ``params.speckle_window_px`` / ``speckle_range_px``. With ``params.downscale``
+    = 2 the pair is matched at half resolution
     (area-averaged) and the disparity brought back to full resolution (values doubled), for the
     sub-pixel step to finish at full resolution.
     """

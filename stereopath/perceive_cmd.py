@@ -1,7 +1,9 @@
 """``stereopath perceive LEFT RIGHT --calib CALIB.json --out DIR``: perception on any stereo pair.
 
-Writes DIR/disparity.npy (float32 px, NaN invalid), DIR/depth.npy (float32 m, NaN invalid),
-DIR/scene.json (what was found and what was not, the reliability flags, timings) and
+Writes DIR/disparity.npy (float32 px, finite positive or NaN), DIR/depth.npy (float32 m, finite
+positive or NaN), DIR/confidence.npy (float32 in [0, 1] per pixel, 0 where the disparity is NaN),
+DIR/scene.json (what was found and what was not, which stages ran and why others were skipped,
+the reliability flags, timings) and
 DIR/overlay.png (the paper's figure style: disparity corners as red asterisks, image corners as
 green plus signs, Hough segment endpoints as red crosses, the start and the goal). A pair with
 no marker or no goal still yields disparity, depth and features, with exit code 0; bad inputs
@@ -91,6 +93,13 @@ def draw_overlay(left_rgb: np.ndarray, scene: Any) -> np.ndarray:
     return img
 
 
+def positive_or_nan(values: np.ndarray) -> np.ndarray:
+    """float32 copy with every value that is not finite and positive set to NaN (the outputs' contract)."""
+    out = np.asarray(values, dtype=np.float32).copy()
+    out[~(np.isfinite(out) & (out > 0))] = np.nan
+    return out
+
+
 def run(args: argparse.Namespace) -> int:
     from stereopath.perception import PerceptionConfig, UGVSpec, perceive, stereo_preset
 
@@ -106,8 +115,10 @@ def run(args: argparse.Namespace) -> int:
         return 2
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    np.save(out / "disparity.npy", scene.disparity_px.astype(np.float32))
-    np.save(out / "depth.npy", scene.depth_m.astype(np.float32))
+    np.save(out / "disparity.npy", positive_or_nan(scene.disparity_px))
+    np.save(out / "depth.npy", positive_or_nan(scene.depth_m))
+    conf = scene.confidence if scene.confidence is not None else np.isfinite(scene.disparity_px).astype(np.float32)
+    np.save(out / "confidence.npy", conf.astype(np.float32))
     summary = scene.to_json_dict()
     summary["inputs"] = {"left": str(args.left), "right": str(args.right), "calib": str(args.calib)}
     summary["not_found"] = [k for k in ("start", "goal") if summary[k] is None]
