@@ -87,7 +87,7 @@ class StereoParams:
     subpixel_smoothing_px: int = 9  # horizontal NaN-aware averaging of the refined disparity (1 = off)
     min_texture: float = 4.0  # mean squared x-gradient [grey^2] a window needs (scaled by the noise)
     textureless_segments: bool = True  # silhouette stereo on untextured regions (boxes, discs)
-    min_segment_area_px: int = 60
+    min_segment_area_px: int = 242  # two sub-pixel windows (11 x 11): smaller regions are bridged by area matching
     flat_band_px: int = 0  # > 0: unmatched untextured regions and a rim this wide are left out (0: kept)
     penalty_per_noise_grey: float = 6.0  # P1 per px at least this x the image noise [grey] (P2 in proportion)
     max_penalty_factor: float = 3.0  # ... and at most this x p1_per_px

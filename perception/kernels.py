@@ -137,3 +137,76 @@ def fill_scanline_gaps(disp: np.ndarray, max_gap_px: int, max_diff_px: float, fi
                         n += 1
             last = c
     return n
+
+
+def fill_enclosed_holes(disp: np.ndarray, max_area_px: int, max_range_px: float, filled: np.ndarray) -> int:
+    """Fill, in place, holes (4-connected NaN regions) of at most ``max_area_px`` pixels that lie
+    inside one surface: not touching the image border, and every valid pixel around them within
+    ``max_range_px`` of the others. Row by row, a hole's pixels are interpolated between the valid
+    pixels that bound it on that row (the ring's mean where a row has only one). A hole between
+    two surfaces (an occlusion: its ring spans the depth jump) stays NaN. ``filled`` is set where
+    a value was filled; returns how many."""
+    holes = (~np.isfinite(disp)).astype(np.uint8)
+    n, labels, stats = components_with_stats(holes, 4)
+    if n <= 1:
+        return 0
+    small = (stats[:, 4] <= max_area_px) & (stats[:, 4] > 0)
+    small[0] = False
+    h, w = disp.shape
+    x, y, bw, bh = stats[:, 0], stats[:, 1], stats[:, 2], stats[:, 3]
+    small &= (x > 0) & (y > 0) & (x + bw < w) & (y + bh < h)
+    if not small.any():
+        return 0
+    return int(_fill_holes(disp, labels, small, np.float32(max_range_px), filled))
+
+
+@njit(cache=True, nogil=True)
+def _fill_holes(disp: np.ndarray, labels: np.ndarray, small: np.ndarray, max_range: np.float32,
+                filled: np.ndarray) -> int:
+    rows, cols = disp.shape
+    n = small.shape[0]
+    lo = np.full(n, np.inf, np.float32)
+    hi = np.full(n, -np.inf, np.float32)
+    acc = np.zeros(n, np.float64)
+    cnt = np.zeros(n, np.int64)
+    for r in range(rows):
+        for c in range(cols):
+            v = disp[r, c]
+            if not np.isfinite(v):
+                continue
+            for dr, dc in ((-1, 0), (1, 0), (0, -1), (0, 1)):
+                rr, cc = r + dr, c + dc
+                if 0 <= rr < rows and 0 <= cc < cols:
+                    k = labels[rr, cc]
+                    if k > 0 and small[k]:
+                        lo[k] = min(lo[k], v)
+                        hi[k] = max(hi[k], v)
+                        acc[k] += v
+                        cnt[k] += 1
+    ok = np.zeros(n, np.bool_)
+    for k in range(n):
+        ok[k] = small[k] and cnt[k] > 0 and hi[k] - lo[k] <= max_range
+    total = 0
+    for r in range(rows):
+        c = 0
+        while c < cols:
+            k = labels[r, c]
+            if k == 0 or not ok[k]:
+                c += 1
+                continue
+            c1 = c
+            while c1 < cols and labels[r, c1] == k:
+                c1 += 1
+            a = disp[r, c - 1] if c > 0 else np.float32(np.nan)
+            b = disp[r, c1] if c1 < cols else np.float32(np.nan)
+            mean = np.float32(acc[k] / cnt[k])
+            for j in range(c, c1):
+                if np.isfinite(a) and np.isfinite(b):
+                    t = np.float32((j - c + 1) / (c1 - c + 1))
+                    disp[r, j] = a + (b - a) * t
+                else:
+                    disp[r, j] = mean
+                filled[r, j] = True
+                total += 1
+            c = c1
+    return total

@@ -237,10 +237,10 @@ def _seg_band(seg: Any, sp: Any, d_ground: float, roi4: tuple[int, int, int, int
     win = (slice(v0, v1), slice(u0, u1))
     hw = max(sp.subpixel_window_px) // 2
     if sp.flat_band_px <= 0:
-        return untrusted_band(replace(seg, labels=seg.labels[win]), d_ground, hw)
+        return untrusted_band(seg, d_ground, hw)[win]
     flat_band = cv2.dilate((seg.flat[win] & ~np.isfinite(seg.disparity_px[win])).astype(np.uint8),
                            np.ones((2 * sp.flat_band_px + 1, 2 * sp.flat_band_px + 1), np.uint8)) > 0
-    return untrusted_band(replace(seg, labels=seg.labels[win]), d_ground, hw) | flat_band
+    return untrusted_band(seg, d_ground, hw)[win] | flat_band
 
 
 def _segments(left: np.ndarray, right: np.ndarray, drange: DisparityRange, sp: Any, roi4: tuple[int, int, int, int],
@@ -286,6 +286,17 @@ def _epipolar_only(left: np.ndarray, right: np.ndarray, gray_l: np.ndarray, gray
             gray_r = cv2.cvtColor(right, cv2.COLOR_RGB2GRAY)
             epi = epipolar.EpipolarCheck(epi.tracks, epi.median_abs_dv_px, epi.model, True)
     return _SideResult(epi, right, gray_r, time.perf_counter() - t0)
+
+
+def _sgbm_right(side: _SideResult | None, given: np.ndarray, max_error_px: float) -> np.ndarray:
+    """The right image SGBM matches: the re-aligned one only when the rows were off by more than
+    ``max_error_px`` (the reliability flag's threshold). Below that, SGBM's whole-pixel matching
+    over a block does not change with the offset (measured: the same coverage and bad pixels on
+    the KITTI pair, 0.32 px off), and a second SGBM run would double perceive's time on such pairs;
+    the sub-pixel step and the segments, which do feel it, use the re-aligned image always."""
+    if side is None or side.epi is None or not side.epi.corrected:
+        return given
+    return side.gray_r if side.epi.median_abs_dv_px > max_error_px else given
 
 
 class _SideTask:
@@ -570,14 +581,15 @@ def _perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any
 
     # disparity ----------------------------------------------------------------------------------------
     # (in parallel, speculatively on the right image as given)
-    raw = sgbm_disparity(gray_l, side.gray_r if side is not None else gray_r, drange, sp, roi5, sigma_n)
+    raw = sgbm_disparity(gray_l, _sgbm_right(side, gray_r, cfg.max_epipolar_error_px), drange, sp, roi5, sigma_n)
     t = tick("sgbm", t)
     if side_future is not None:
         # waited for in order, never run here instead: the monocular parts queued behind it read
         # the HSV image it makes first
         first = side_task.epipolar.result()
         t = tick("wait_epipolar", t)
-        if first.gray_r is not gray_r:  # the check re-aligned the right image: match it again
+        if _sgbm_right(first, gray_r, cfg.max_epipolar_error_px) is not gray_r:
+            # the check found the rows misaligned by more than SGBM tolerates: match again
             raw = sgbm_disparity(gray_l, first.gray_r, drange, sp, roi5, sigma_n)
             t = tick("sgbm", t)
         right, gray_r, sigma_n = first.right, first.gray_r, first.sigma_n
@@ -628,6 +640,9 @@ def _perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any
             cam_h = float(transform.fx * transform.baseline_m / np.median(vals))
         transform = PixelWorldTransform.from_calibration(cal, cam_h)
         grid = _arena_grid(cfg, transform, shape)
+        if pool is not None:  # the monocular stages, now that the transform is known: on the second thread
+            mono_futures = [pool.submit(_after_side, part, side_task, left, gray_l, transform, cfg, roi4)
+                            for part in _MONO_PARTS]
     assert grid is not None
     arena_px = _arena_pixel_mask(grid, transform, shape, 0.0)
     n_arena = max(int(arena_px.sum()), 1)

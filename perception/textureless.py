@@ -34,6 +34,7 @@ class Segment:
     bbox_px: tuple[int, int, int, int]  # u0, v0, u1, v1 (inclusive)
     top_disparity_px: float
     rows_matched: int
+    bottom_disparity_px: float = float("nan")  # robust smallest end disparity (a box: its ground contact)
 
 
 @dataclass(frozen=True)
@@ -193,6 +194,9 @@ def segment_disparity(left_rgb: np.ndarray, right_rgb: np.ndarray, d_min: float,
         ends_max = np.maximum(da_s, db_s)
         lo, hi = np.percentile(ends_max, [25, 75])
         d_top = float(np.mean(ends_max[(ends_max >= lo) & (ends_max <= hi)]))
+        ends_min = np.minimum(da_s, db_s)
+        lo_b, hi_b = np.percentile(ends_min, [25, 75])
+        d_bottom = float(np.mean(ends_min[(ends_min >= lo_b) & (ends_min <= hi_b)]))
         rows = r0 - v0 + idx  # left crop rows
         a = a_l[idx].astype(np.float32)
         b = b_l[idx].astype(np.float32)
@@ -207,7 +211,7 @@ def segment_disparity(left_rgb: np.ndarray, right_rgb: np.ndarray, d_min: float,
         top[v0 + rows[rr], u0 + c_lo + cc] = d_top
         labels_out[v0 + rows[rr], u0 + c_lo + cc] = k
         segments.append(Segment(int(k), area, (x + u0, y + v0, x + u0 + bw - 1, y + v0 + bh - 1), d_top,
-                                int(len(idx))))
+                                int(len(idx)), d_bottom))
     return SegmentDisparity(disp, top, labels_out, tuple(segments), flat_out)
 
 
@@ -248,15 +252,27 @@ def _median5_mean5(v: np.ndarray) -> np.ndarray:
 def untrusted_band(seg: SegmentDisparity, ground_disparity_px: float, half_window_px: int) -> np.ndarray:
     """Pixels next to matched segments whose area-based disparity is not to be trusted.
 
-    Horizontally the band spans the disparity jump between the segment's top and the ground (the
-    strip one camera sees and the other does not) plus half a matching window; vertically half a
-    window.
+    Horizontally the band around a segment spans its own disparity jump -- between its top and
+    its bottom end (a box: the top edge and the ground contact), the strip one camera sees and the
+    other does not -- plus half a matching window; vertically half a window. (The jump is each
+    segment's own: measured from its two silhouette ends, it needs no ground level, and a flat
+    region of a real photograph, whose ends lie at one depth, gets half a window.)
+    ``ground_disparity_px`` bounds the jump of a segment whose bottom end was not measured.
     """
     mask = seg.labels > 0
+    out = np.zeros_like(mask)
     if not mask.any():
-        return np.zeros_like(mask)
-    tops = [s.top_disparity_px for s in seg.segments]
-    jump = max(0.0, max(tops) - ground_disparity_px) if tops else 0.0
-    hw = int(np.ceil(jump)) + half_window_px
-    kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (2 * hw + 1, 2 * half_window_px + 1))
-    return cv2.dilate(mask.astype(np.uint8), kernel).astype(bool) & ~mask
+        return out
+    h, w = mask.shape
+    for s in seg.segments:
+        bottom = s.bottom_disparity_px if np.isfinite(s.bottom_disparity_px) else ground_disparity_px
+        hw = int(np.ceil(max(0.0, s.top_disparity_px - bottom))) + half_window_px
+        u0, v0, u1, v1 = s.bbox_px
+        a0, a1 = max(v0 - half_window_px, 0), min(v1 + half_window_px + 1, h)
+        b0, b1 = max(u0 - hw, 0), min(u1 + hw + 1, w)
+        own = (seg.labels[a0:a1, b0:b1] == s.label).astype(np.uint8)
+        if not own.any():
+            continue
+        kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (2 * hw + 1, 2 * half_window_px + 1))
+        out[a0:a1, b0:b1] |= cv2.dilate(own, kernel, borderType=cv2.BORDER_CONSTANT, borderValue=0).astype(bool)
+    return out & ~mask
