@@ -22,6 +22,7 @@ plain and perceive; the machine is shared, so compare the ratio, not the absolut
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import sys
 import time
@@ -37,11 +38,15 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def external_dir() -> Path:
-    """``../shared/external/stereo`` beside the project root (CI's layout), else /work/shared/...."""
-    for cand in (ROOT.parent / "shared" / "external" / "stereo", Path("/work/shared/external/stereo")):
+    """``../shared/external/stereo`` beside the project root (CI's layout), or
+    ``$STEREOPATH_EXTERNAL/stereo`` (a checkout elsewhere, e.g. a git worktree)."""
+    cands = [ROOT.parent / "shared" / "external" / "stereo"]
+    if os.environ.get("STEREOPATH_EXTERNAL"):
+        cands.insert(0, Path(os.environ["STEREOPATH_EXTERNAL"]) / "stereo")
+    for cand in cands:
         if cand.is_dir():
             return cand
-    raise FileNotFoundError("the real stereo pairs are missing: ../shared/external/stereo")
+    raise FileNotFoundError(f"the real stereo pairs are missing: {cands[-1]} (or set STEREOPATH_EXTERNAL)")
 
 
 @dataclass

@@ -95,7 +95,7 @@ class StereoParams:
     speckle_range_px: int = 2  # ... differing from their surroundings by more than this are removed
     keep_untextured: bool = True  # too little texture for the sub-pixel step: SGBM's value kept, not refined
     fill_max_gap_px: int = 8  # row gaps up to this long between agreeing ends are interpolated (0: off)
-    fill_max_diff_px: float = 1.0  # ... when their ends differ by at most this much
+    fill_max_diff_px: float = 2.0  # ... when their ends differ by at most this much (as the speckle range: one surface)
     epipolar_check: bool = True  # sparse vertical-offset check between the views
     epipolar_correction: bool = True  # warp the right image to remove a measured vertical offset
 

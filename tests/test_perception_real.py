@@ -1,0 +1,121 @@
+"""Perception on real stereo pairs (issue 15 items 1, 3, 6; issue 12 item 6).
+
+The pairs are ``../shared/external/stereo/`` (README there; ``$STEREOPATH_EXTERNAL`` for a checkout
+elsewhere), loaded by ``benchmarks/perception_real.py`` -- the same pairs, calibrations and
+definitions as the benchmark that prints the README's "Real data" table: coverage = share of
+ground-truth pixels with a finite positive disparity, bad-N = share of those off by more than
+N px (Teddy 2, KITTI 3 on disp_noc), plain SGBM = OpenCV StereoSGBM 3-way, block 5,
+P1 = 8*3*25, P2 = 32*3*25, uniqueness 10, speckle 100/2. What is scored is ``scene.disparity_px``,
+the disparity the height map is built from (disparity.npy).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from stereopath.perception import PerceptionConfig, perceive
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "benchmarks"))
+real = pytest.importorskip("perception_real")
+
+try:
+    real.external_dir()
+except FileNotFoundError as err:  # pragma: no cover - data missing
+    pytest.skip(f"external test data missing: {err}", allow_module_level=True)
+
+
+@pytest.fixture(scope="module")
+def results() -> dict:
+    out = {}
+    cfg = PerceptionConfig()
+    for p in real.load_pairs():
+        plain = real.plain_sgbm(p.left, p.right, p.num_disparities)
+        scene = perceive(p.left, p.right, p.calibration, cfg)
+        out[p.name] = (p, plain, scene)
+    return out
+
+
+GT_PAIRS = ("teddy", "kitti_000070")
+
+
+@pytest.mark.parametrize("name", GT_PAIRS)
+def test_disparity_at_least_as_good_as_plain_sgbm(results: dict, name: str) -> None:
+    p, plain, scene = results[name]
+    cov0, bad0 = real.score(plain, p.truth, p.bad_px)
+    cov1, bad1 = real.score(scene.disparity_px, p.truth, p.bad_px)
+    assert cov1 >= cov0 - 2.0, f"{name}: coverage {cov1:.1f} % vs plain SGBM {cov0:.1f} %"
+    assert bad1 <= bad0, f"{name}: bad-{p.bad_px:g} {bad1:.2f} % vs plain SGBM {bad0:.2f} %"
+
+
+@pytest.mark.parametrize("name", GT_PAIRS)
+def test_confidence_ranks_the_bad_pixels_last(results: dict, name: str) -> None:
+    p, _, scene = results[name]
+    _, bad = real.score(scene.disparity_px, p.truth, p.bad_px)
+    conf = scene.confidence
+    assert conf.shape == scene.disparity_px.shape and conf.dtype == np.float32
+    assert np.all((conf >= 0) & (conf <= 1)) and np.all(conf[~np.isfinite(scene.disparity_px)] == 0)
+    half = real.confident_half_bad(scene.disparity_px, conf, p.truth, p.bad_px)
+    assert half <= 0.5 * bad, f"{name}: bad-N {half:.2f} % in the confident half vs {bad:.2f} % overall"
+
+
+MARS = [f"mars_{i:02d}" for i in range(1, 7)]
+# measured: on these four the plain SGBM's extra coverage lies on the distant terrain, whose
+# matches (isolated blobs of scattered disparity, docs/real/) perceive's speckle filter and
+# uniqueness 15 reject; recorded as known shortfalls (strict: a pass would be reported)
+_MARS_SHORT = {"mars_01", "mars_04", "mars_05", "mars_06"}
+
+
+@pytest.mark.parametrize("name", [pytest.param(m, marks=pytest.mark.xfail(
+    strict=True, reason="coverage short of plain SGBM's minus 2 points (README 'Real data')"))
+    if m in _MARS_SHORT else m for m in MARS])
+def test_mars_coverage_level_with_plain_sgbm(results: dict, name: str) -> None:
+    p, plain, scene = results[name]
+    cov0, _ = real.score(plain, None, p.bad_px)
+    cov1, _ = real.score(scene.disparity_px, None, p.bad_px)
+    assert cov1 >= cov0 - 2.0, f"{name}: coverage {cov1:.1f} % vs plain SGBM {cov0:.1f} %"
+
+
+@pytest.mark.parametrize("name", [*GT_PAIRS, *MARS])
+def test_outputs_are_honest(results: dict, name: str) -> None:
+    """disparity and depth: finite positive or NaN; stages say what ran and why the rest did not."""
+    _, _, scene = results[name]
+    for arr in (scene.disparity_px, scene.depth_m):
+        fin = np.isfinite(arr)
+        assert fin.any() and np.all(arr[fin] > 0) and not np.isinf(arr).any()
+    st = scene.stages
+    assert st["ground_relevel"].startswith("skipped: no camera height")
+    assert st["marker"].startswith("ran: no marker") and st["start_pose"] == "skipped: no marker"
+    assert st["goal"].startswith("ran: no circle")
+    assert st["sgbm"].startswith("ran") and st["subpixel"].startswith("ran")
+
+
+def test_cli_identical_pair_without_camera_height(tmp_path: Path) -> None:
+    """Issue 12 item 6: an identical pair (all disparities 0) and no camera_height_m: exit 0, every
+    output written, disparity/depth NaN where not positive, no cv2.error."""
+    import cv2
+
+    from stereopath.cli import main
+
+    p = real.load_pairs(with_mars=False)[0]
+    img = cv2.cvtColor(p.left, cv2.COLOR_RGB2BGR)
+    cv2.imwrite(str(tmp_path / "l.png"), img)
+    cv2.imwrite(str(tmp_path / "r.png"), img)
+    cal = {k: v for k, v in p.calibration.items() if k not in ("min_disparity", "num_disparities")}
+    (tmp_path / "cal.json").write_text(json.dumps(cal))
+    out = tmp_path / "out"
+    assert main(["perceive", str(tmp_path / "l.png"), str(tmp_path / "r.png"), "--calib", str(tmp_path / "cal.json"),
+                 "--out", str(out)]) == 0
+    disp, depth = np.load(out / "disparity.npy"), np.load(out / "depth.npy")
+    conf = np.load(out / "confidence.npy")
+    for arr in (disp, depth):
+        fin = np.isfinite(arr)
+        assert np.all(arr[fin] > 0) and not np.isinf(arr).any()
+    assert conf.shape == disp.shape and np.all(conf[~np.isfinite(disp)] == 0)
+    scene = json.loads((out / "scene.json").read_text())
+    assert "camera_height_estimated" in scene["reliability"]["flags"] and scene["stages"]["sgbm"].startswith("ran")
