@@ -338,15 +338,14 @@ def _after_side(part: Any, side: _SideTask, left: np.ndarray, gray: np.ndarray, 
 
 
 def _disparity_features(combined: np.ndarray, roi4: tuple[int, int, int, int], d_lo: float, span: float,
-                        interior: np.ndarray, f: Any, focal_baseline: float, doffs_px: float = 0.0,
-                        filled: np.ndarray | None = None
-                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
+                        interior: np.ndarray, f: Any, focal_baseline: float, doffs_px: float = 0.0
+                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
     """From the final disparity: I(p) (5x5 median), its validity (5x5 median), FAST corners on it
     inside the arena's interior, its Canny edges there (in the window ``roi4`` only), the depth [m]
     (float32, NaN outside the matched window and where invalid); and the time taken. Corners and
     edges lie in the interior, well inside the window, so the window is all that is searched.
     Depth is Z = f B / (d + doffs) (``doffs``: the principal points' offset, Middlebury's; NaN where
-    d + doffs <= 0); the confidence is :func:`disparity_confidence`."""
+    d + doffs <= 0)."""
     t0 = time.perf_counter()
     v0, v1, u0, u1 = roi4
     shape = combined.shape
@@ -366,39 +365,7 @@ def _disparity_features(combined: np.ndarray, roi4: tuple[int, int, int, int], d
     d_w = combined[win] + np.float32(doffs_px)
     with np.errstate(divide="ignore", invalid="ignore"):
         depth[win] = np.where(d_w > 0, np.float32(focal_baseline) / d_w, np.float32(np.nan))
-    conf = disparity_confidence(combined, filled)
-    return dsmooth, dvalid_s, disp_corners, disp_edges_w, depth, conf, time.perf_counter() - t0
-
-
-CONFIDENCE_WINDOW_PX = 15  # side of the neighbourhood of disparity_confidence
-
-
-def disparity_confidence(disparity_px: np.ndarray, filled: np.ndarray | None = None,
-                         window_px: int = CONFIDENCE_WINDOW_PX) -> np.ndarray:
-    """Per-pixel confidence in [0, 1] of a disparity image (float32; 0 where it is NaN).
-
-    c = f / (1 + s): f = the share of valid disparities in the window around the pixel, s = their
-    standard deviation [px]. Wrong disparities come in the places this measures: beside holes
-    (occlusions, rejected matches: f low) and where the disparity scatters (mismatches, object
-    borders: s high); a surface matched throughout reads f = 1 and s small. Values filled across a
-    scanline gap count half. Measured on the real pairs with ground truth: the more confident half
-    of the covered pixels holds well under half the overall share of bad pixels
-    (tests/test_perception_real.py, benchmarks/perception_real.py).
-    """
-    valid = np.isfinite(disparity_px)
-    x = np.where(valid, disparity_px, np.float32(0.0)).astype(np.float32)
-    vf = valid.astype(np.float32)
-    k = (int(window_px), int(window_px))
-    n = cv2.boxFilter(vf, -1, k, normalize=False, borderType=cv2.BORDER_CONSTANT)
-    s1 = cv2.boxFilter(x, -1, k, normalize=False, borderType=cv2.BORDER_CONSTANT)
-    s2 = cv2.boxFilter(x * x, -1, k, normalize=False, borderType=cv2.BORDER_CONSTANT)
-    nn = np.maximum(n, 1.0)
-    mean = s1 / nn
-    std = np.sqrt(np.maximum(s2 / nn - mean * mean, 0.0))
-    conf = (n / float(k[0] * k[1])) / (1.0 + std)
-    if filled is not None:
-        conf = np.where(filled, 0.5 * conf, conf)
-    return np.where(valid, conf, 0.0).astype(np.float32)
+    return dsmooth, dvalid_s, disp_corners, disp_edges_w, depth, time.perf_counter() - t0
 
 
 def _image_side(saturated: np.ndarray, edges: np.ndarray, goal_px: np.ndarray, ugv_px: np.ndarray,
@@ -678,7 +645,7 @@ def _perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any
     interior = cv2.erode(arena_px.astype(np.uint8), np.ones((2 * margin + 1, 2 * margin + 1), np.uint8)) > 0
     focal_baseline = transform.fx * transform.baseline_m
     doffs_px = float(getattr(cal, "doffs", None) or 0.0)  # [px] (calibration field, if the format has one)
-    dfeat_args = (combined, roi4, d_lo, span, interior, f, focal_baseline, doffs_px, filled_px)
+    dfeat_args = (combined, roi4, d_lo, span, interior, f, focal_baseline, doffs_px)
     dfeat_future = pool.submit(_disparity_features, *dfeat_args) if pool is not None else None
     t = tick("features_corners", t)
 
@@ -789,7 +756,7 @@ def _perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any
     t = tick("pose", t)
 
     # features ------------------------------------------------------------------------------------------
-    dsmooth, dvalid_s, disp_corners, disp_edges_w, depth, confidence, t_dfeat = _collect(
+    dsmooth, dvalid_s, disp_corners, disp_edges_w, depth, t_dfeat = _collect(
         dfeat_future, _disparity_features, *dfeat_args)
     timings["features_corners"] = timings.get("features_corners", 0.0) + t_dfeat
     t = tick("wait_features", t)
@@ -886,7 +853,7 @@ def _perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any
 
     return SceneModel(grid, hm.height_m, hm.measured, hm.silhouette, hm.filled, obstacles, tmap, image_occ,
                       features, start, start_error, goal, goal_error, plane, transform, combined, depth, drange,
-                      reliability, status, timings, cfg, confidence, stages)
+                      reliability, status, timings, cfg, filled_px, stages)
 
 
 def _stages(cfg: PerceptionConfig, cal: StereoCalibration, height_source: str, epi: Any, seg: Any, n_filled: int,

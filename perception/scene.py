@@ -6,6 +6,7 @@ Image quantities are in left-image pixels (u right, v down). The model holds no 
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 from typing import Any
@@ -13,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from stereopath.perception.calibration import PixelWorldTransform
+from stereopath.perception.confidence import disparity_confidence
 from stereopath.perception.config import PerceptionConfig
 from stereopath.perception.epipolar import EpipolarCheck
 from stereopath.perception.errors import GoalNotFoundError, InsufficientDisparityError, MarkerNotFoundError
@@ -140,12 +142,19 @@ class SceneModel:
     status: dict[str, str]
     timings_s: dict[str, float]
     config: PerceptionConfig = field(repr=False)
-    # per pixel in [0, 1], 0 where the disparity is NaN (pipeline.disparity_confidence)
-    confidence: np.ndarray | None = field(default=None, repr=False)
+    # pixels whose disparity was interpolated across a scanline gap (StereoParams.fill_max_gap_px)
+    scanline_filled: np.ndarray | None = field(default=None, repr=False)
     # each stage: "ran: ..." or "skipped: why" (no camera height, no marker, no circle, switched off)
     stages: dict[str, str] = field(default_factory=dict)
 
     # --- convenience ---------------------------------------------------------------------------
+    @functools.cached_property
+    def confidence(self) -> np.ndarray:
+        """Per-pixel confidence of ``disparity_px`` in [0, 1], 0 where it is NaN
+        (:func:`stereopath.perception.confidence.disparity_confidence`; computed on first use, so
+        perceive() does not pay for it)."""
+        return disparity_confidence(self.disparity_px, self.scanline_filled)
+
     @property
     def valid(self) -> np.ndarray:
         return self.measured | self.silhouette

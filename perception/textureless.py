@@ -18,6 +18,7 @@ top); the segment's top height is the largest end disparity (robust median over 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import cv2
@@ -71,35 +72,30 @@ WHITE_SHARE = 0.9  # white noise gives sqrt(8/9) = 0.94 (see untextured_regions)
 QUANTISATION_GREY = 1.0  # a region varying by at most this much inside is flat whatever its spectrum
 
 
-def untextured_regions(rgb: np.ndarray, labels: np.ndarray, n: int) -> np.ndarray:
-    """Per label (bool, ``n``): is the region untextured -- flat up to quantisation or noise?
+def untextured(rgb: np.ndarray, region: np.ndarray) -> bool:
+    """Is the region (bool mask over the crop ``rgb``) untextured -- flat up to quantisation or noise?
 
-    Inside each region (eroded by one pixel, away from its outline) the grey level's standard
+    Inside the region (eroded by one pixel, away from its outline) the grey level's standard
     deviation s and that of its 3x3 high-pass h = I - box3(I) are measured. White noise of any
     level gives h / s = sqrt(1 - 1/9) = 0.94; smooth shading or fine texture (what real
     photographs show in their "flat" regions) puts most of its variance at low frequencies, so
-    h / s is smaller (0.2-0.88 measured on the Middlebury and KITTI pairs). A region is untextured
-    when s <= QUANTISATION_GREY or h / s >= WHITE_SHARE: a flat-lit surface plus sensor noise,
-    nothing for area matching to hold on. (Measured, not tuned to a scene: the threshold is the
-    white-noise value minus 5 %.)
+    h / s is smaller (0.2-0.88 measured on the Middlebury and KITTI pairs' regions). The region is
+    untextured when s <= QUANTISATION_GREY or h / s >= WHITE_SHARE: a flat-lit surface plus sensor
+    noise, nothing for area matching to hold on. (The threshold is the white-noise value minus
+    5 %, not a value fitted to a scene.)
     """
-    g = cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2GRAY).astype(np.float32) if rgb.ndim == 3 \
-        else rgb.astype(np.float32)
+    g = cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2GRAY) if rgb.ndim == 3 else rgb
+    g = g.astype(np.float32)
+    inner = cv2.erode(region.astype(np.uint8), np.ones((3, 3), np.uint8), borderType=cv2.BORDER_CONSTANT,
+                      borderValue=0) > 0
+    if int(inner.sum()) < 2:
+        return False
     hp = g - cv2.blur(g, (3, 3), borderType=cv2.BORDER_REPLICATE)
-    inner = cv2.erode((labels > 0).astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
-    inner &= cv2.erode(labels.astype(np.float32), np.ones((3, 3), np.uint8)) == \
-        cv2.dilate(labels.astype(np.float32), np.ones((3, 3), np.uint8))  # one label in the 3x3
-    lab = labels[inner].astype(np.int64)
-    cnt = np.bincount(lab, minlength=n).astype(np.float64)
     gv, hv = g[inner].astype(np.float64), hp[inner].astype(np.float64)
-    s1, s2 = np.bincount(lab, gv, minlength=n), np.bincount(lab, gv * gv, minlength=n)
-    h2 = np.bincount(lab, hv * hv, minlength=n)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        var = np.maximum(s2 / cnt - (s1 / cnt) ** 2, 0.0)
-        hvar = h2 / cnt
-        share = np.sqrt(hvar / var)
-    ok = (cnt > 0) & ((np.sqrt(var) <= QUANTISATION_GREY) | (share >= WHITE_SHARE))
-    return ok[:n]
+    var = float(gv.var())
+    if math.sqrt(var) <= QUANTISATION_GREY:
+        return True
+    return math.sqrt(float(np.mean(hv * hv)) / var) >= WHITE_SHARE
 
 
 def _row_ends(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -119,7 +115,7 @@ def segment_disparity(left_rgb: np.ndarray, right_rgb: np.ndarray, d_min: float,
     interest; segments touching its border (e.g. the sky-like background around the arena) are
     skipped, as are segments below ``min_area_px`` or without a partner in the right image.
     With image noise (``noise_grey`` > 1.5 grey levels) flatness is tested on a 5x5 median of the
-    images. A region counts as untextured only when :func:`untextured_regions` says so (it varies
+    images. A region counts as untextured only when :func:`untextured` says so (it varies
     inside by at most one grey level, or its variation is white noise); smooth shading -- the
     "flat" regions of real photographs, where area matching does find the surface -- is left to
     area matching, and neither matched nor reported in ``flat``.
@@ -144,11 +140,18 @@ def segment_disparity(left_rgb: np.ndarray, right_rgb: np.ndarray, d_min: float,
     x_, y_, bw_, bh_, area_ = (stats_l[:, i] for i in range(5))
     big = area_ >= min_area_px
     big[0] = False
-    big &= untextured_regions(raw_left[v0:v1, u0:u1], lab_l, n_l)
+    cand = np.flatnonzero(big & (x_ > 0) & (y_ > 0) & (x_ + bw_ < cols_c) & (y_ + bh_ < rows_c))
+    cand = cand[cand > 0]
+    # the candidates must be untextured (a region touching the window's border is never matched:
+    # it stays in ``flat`` as found)
+    for k in cand:
+        x, y, bw, bh, _ = (int(v) for v in stats_l[k])
+        if not untextured(raw_left[v0 + y:v0 + y + bh, u0 + x:u0 + x + bw], lab_l[y:y + bh, x:x + bw] == k):
+            big[k] = False
+    cand = cand[big[cand]]
     # one pixel wider: the 3x3 flatness test misses a flat region's own rim
     flat_out[v0:v1, u0:u1] = cv2.dilate(label_lookup(big, lab_l).astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
-    cand = np.flatnonzero(big & (x_ > 0) & (y_ > 0) & (x_ + bw_ < cols_c) & (y_ + bh_ < rows_c))
-    for k in cand[cand > 0]:
+    for k in cand:
         x, y, bw, bh, area = (int(v) for v in stats_l[k])
         sub_l = lab_l[y:y + bh, x:x + bw] == k
         # the right image's window where the partner can be: the segment shifted by the disparity

@@ -117,8 +117,7 @@ def run(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     np.save(out / "disparity.npy", positive_or_nan(scene.disparity_px))
     np.save(out / "depth.npy", positive_or_nan(scene.depth_m))
-    conf = scene.confidence if scene.confidence is not None else np.isfinite(scene.disparity_px).astype(np.float32)
-    np.save(out / "confidence.npy", conf.astype(np.float32))
+    np.save(out / "confidence.npy", scene.confidence.astype(np.float32))
     summary = scene.to_json_dict()
     summary["inputs"] = {"left": str(args.left), "right": str(args.right), "calib": str(args.calib)}
     summary["not_found"] = [k for k in ("start", "goal") if summary[k] is None]
