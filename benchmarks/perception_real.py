@@ -12,7 +12,8 @@ is scored on is ``scene.disparity_px`` -- the disparity its height map is built 
 Printed per pair: coverage, bad-N and the median time [ms] of each, their ratio, and the
 confidence check (bad-N among the more confident half of perceive's covered pixels). With
 ``--steps``: each step's effect, by switching it off (or, for multi-scale, on) alone.
-With ``--overlays DIR``: the overlay of every pair (``stereopath perceive``'s figure).
+With ``--overlays DIR``: per pair, the overlay (``stereopath perceive``'s figure) and the two
+disparity images side by side (plain SGBM left, perceive right; black = none).
 Timings are medians over ``--repeats`` calls after one warm-up call, in this process, alternating
 plain and perceive; the machine is shared, so compare the ratio, not the absolute figures.
 
@@ -140,6 +141,13 @@ STEPS = {  # each step of perceive's disparity, switched off alone (multi-scale:
 }
 
 
+def _colour(disp: np.ndarray, num_disparities: int) -> np.ndarray:
+    vis = np.nan_to_num(disp * (255.0 / num_disparities), nan=0.0).clip(0, 255).astype(np.uint8)
+    out = cv2.applyColorMap(vis, cv2.COLORMAP_JET)
+    out[~(np.isfinite(disp) & (disp > 0))] = 0
+    return out
+
+
 def _pct(v: float) -> str:
     return f"{v:.2f} %" if np.isfinite(v) else "-"
 
@@ -183,10 +191,11 @@ def main(argv: list[str] | None = None) -> int:
         if args.overlays is not None:
             from stereopath.perceive_cmd import draw_overlay
             args.overlays.mkdir(parents=True, exist_ok=True)
-            cv2.imwrite(str(args.overlays / f"{p.name}_overlay.png"), draw_overlay(p.left, scene))
-            disp_vis = np.nan_to_num(scene.disparity_px * (255.0 / p.num_disparities), nan=0).clip(0, 255)
+            cv2.imwrite(str(args.overlays / f"{p.name}_overlay.jpg"), draw_overlay(p.left, scene),
+                        [cv2.IMWRITE_JPEG_QUALITY, 85])
+            # plain SGBM | perceive, the same colour scale (the search range), black = no disparity
             cv2.imwrite(str(args.overlays / f"{p.name}_disparity.png"),
-                        cv2.applyColorMap(disp_vis.astype(np.uint8), cv2.COLORMAP_JET))
+                        np.hstack([_colour(plain, p.num_disparities), _colour(scene.disparity_px, p.num_disparities)]))
     if args.steps:
         print("\neach step's effect (coverage / bad-N of perceive with that one step changed):")
         for p in pairs:
