@@ -125,7 +125,8 @@ def _arena_grid(config: PerceptionConfig, transform: PixelWorldTransform, shape:
     corners = np.array([[0, 0], [w - 1, 0], [w - 1, h - 1], [0, h - 1]], dtype=float)
     ground = transform.pixel_to_plane(corners, 0.0)
     if not np.all(np.isfinite(ground)):
-        raise ValueError("arena_size_m=None needs the whole left image to look at the ground plane")
+        raise ValueError("arena_size_m=None needs the whole left image to look at the ground plane (this camera "
+                         "sees above the horizon): give the arena's side, arena_size_m / --arena-size")
     x0, x1 = ground[:, 0].min(), ground[:, 0].max()
     y0, y1 = ground[:, 1].min(), ground[:, 1].max()
     return GridSpec.covering(math.ceil(x0 / cell) * cell, math.floor(x1 / cell) * cell,
@@ -161,8 +162,9 @@ def _disparity_range(config: PerceptionConfig, cal: StereoCalibration, transform
         return DisparityRange(sp.min_disparity, sp.num_disparities, "config")
     if cal.min_disparity is not None and cal.num_disparities is not None:
         return DisparityRange(cal.min_disparity, cal.num_disparities, "calibration")
-    if ground_depth_m is None:
-        # no camera height: search a wide range and estimate the ground from what is found
+    if ground_depth_m is None or not (math.isfinite(ground_depth_m) and ground_depth_m > 0):
+        # no camera height, or an optical axis that never meets the ground (a camera looking at the
+        # horizon): search a wide range (and, without a height, estimate the ground from what is found)
         w = cal.image_size[0] if cal.image_size is not None else 800
         return DisparityRange(0, max(16, int(math.ceil(w / 4 / 16)) * 16), "derived")
     rng = derive_range(transform.fx * transform.baseline_m, ground_depth_m, sp.max_relief_m, sp.disparity_margin)
