@@ -119,3 +119,15 @@ def test_cli_identical_pair_without_camera_height(tmp_path: Path) -> None:
     assert conf.shape == disp.shape and np.all(conf[~np.isfinite(disp)] == 0)
     scene = json.loads((out / "scene.json").read_text())
     assert "camera_height_estimated" in scene["reliability"]["flags"] and scene["stages"]["sgbm"].startswith("ran")
+
+
+def test_parallel_and_sequential_agree_on_a_real_pair(results: dict) -> None:
+    """Without a camera height the monocular stages start once it is estimated, and SGBM keeps the
+    right image as given below the flagged epipolar offset: both orders still give one model."""
+    p, _, scene = results["kitti_000070"]  # its rows are re-aligned (0.3 px): the SGBM choice is exercised
+    seq = perceive(p.left, p.right, p.calibration, PerceptionConfig(parallel=False))
+    assert "re-aligned" in scene.stages["epipolar_check"]
+    np.testing.assert_array_equal(seq.disparity_px, scene.disparity_px)
+    np.testing.assert_array_equal(seq.height_m, scene.height_m)
+    np.testing.assert_array_equal(seq.obstacles, scene.obstacles)
+    assert seq.stages == scene.stages and seq.status == scene.status
