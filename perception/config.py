@@ -93,6 +93,7 @@ class StereoParams:
     max_penalty_factor: float = 3.0  # ... and at most this x p1_per_px
     speckle_window_px: int = 100  # SGBM's speckle filter: blobs up to this many px ... (0: off)
     speckle_range_px: int = 2  # ... differing from their surroundings by more than this are removed
+    speckle_min_noise_grey: float = 1.0  # ... in images noisier than this (below: quantisation only, no speckles)
     keep_untextured: bool = True  # too little texture for the sub-pixel step: SGBM's value kept, not refined
     fill_max_gap_px: int = 8  # row gaps up to this long between agreeing ends are interpolated (0: off)
     fill_max_diff_px: float = 2.0  # ... when their ends differ by at most this much (as the speckle range: one surface)
@@ -137,6 +138,7 @@ class StereoParams:
         _num("max_penalty_factor", self.max_penalty_factor, 1.0, 1000.0)
         _num("speckle_window_px", self.speckle_window_px, 0, 10**6, integer=True)
         _num("speckle_range_px", self.speckle_range_px, 0, 1000, integer=True)
+        _num("speckle_min_noise_grey", self.speckle_min_noise_grey, 0.0, 1000.0)
         _num("fill_max_gap_px", self.fill_max_gap_px, 0, 1000, integer=True)
         _num("fill_max_diff_px", self.fill_max_diff_px, 0.0, 100.0)
 

@@ -57,7 +57,14 @@ from stereopath.perception.markers import MarkerDetection, StartPose, check_size
 from stereopath.perception.noise import noise_sigma
 from stereopath.perception.runtime import blas_threads, opencv_threads, retain_freed_memory
 from stereopath.perception.scene import Reliability, SceneFeatures, SceneModel
-from stereopath.perception.stereo import DisparityRange, arena_roi, derive_range, penalties, sgbm_disparity
+from stereopath.perception.stereo import (
+    DisparityRange,
+    arena_roi,
+    derive_range,
+    penalties,
+    sgbm_disparity,
+    speckle_window,
+)
 from stereopath.perception.subpixel import merge_bands, refine_band, refine_disparity, row_bands
 from stereopath.perception.textureless import segment_disparity, untrusted_band
 from stereopath.perception.traversability import TraversabilityMap, traversability
@@ -875,7 +882,9 @@ def _stages(cfg: PerceptionConfig, cal: StereoCalibration, height_source: str, e
                                  + (", right image re-aligned" if epi.corrected else ""))
     p1, p2 = penalties(sp, sigma_n)
     out["sgbm"] = (f"ran: block {sp.block_size_px}, P1 {p1}, P2 {p2} (image noise {sigma_n:.1f} grey), "
-                   f"speckle filter {sp.speckle_window_px} px / {sp.speckle_range_px} px")
+                   + (f"speckle filter {speckle_window(sp, sigma_n)} px / {sp.speckle_range_px} px"
+                      if speckle_window(sp, sigma_n) > 0 else
+                      f"no speckle filter (noise below {sp.speckle_min_noise_grey:g} grey or switched off)"))
     out["subpixel"] = "ran" + (" (untextured pixels keep SGBM's value)" if sp.keep_untextured else "") \
         if sp.subpixel else off
     out["scanline_fill"] = f"ran: {n_filled} px filled" if sp.fill_max_gap_px > 0 else off

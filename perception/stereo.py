@@ -93,13 +93,21 @@ def penalties(params: StereoParams, noise_grey: float = 0.0) -> tuple[int, int]:
     return int(round(p1 * bs2)), int(round(p2 * bs2))
 
 
+def speckle_window(params: StereoParams, noise_grey: float = 0.0) -> int:
+    """SGBM's speckle window [px] for the measured image noise: 0 (off) below
+    ``speckle_min_noise_grey``. Speckles are blobs of mismatches that noise makes; on the
+    noise-free renders (0.6-0.8 grey, quantisation) the filter removed none of the valid pixels
+    (measured over the test scenes), so it is not run there (4 ms of the 800x800 frame)."""
+    return int(params.speckle_window_px) if noise_grey >= params.speckle_min_noise_grey else 0
+
+
 def sgbm_disparity(left_gray: np.ndarray, right_gray: np.ndarray, rng: DisparityRange, params: StereoParams,
                    roi: tuple[int, int, int, int, int] | None = None, noise_grey: float = 0.0) -> np.ndarray:
     """Float32 disparity [px] of the left image, NaN where SGBM found none (full image size).
 
     ``roi`` = (v0, v1, u0_crop, u0, u1) from :func:`arena_roi`: only that window is matched; pixels
-    outside it are NaN. ``noise_grey``: the image noise, for :func:`penalties`; SGBM's own speckle
-    filter runs with ``params.speckle_window_px`` / ``speckle_range_px``. With ``params.downscale``
+    outside it are NaN. ``noise_grey``: the image noise, for :func:`penalties` and
+    :func:`speckle_window` (SGBM's own speckle filter, range ``params.speckle_range_px``). With ``params.downscale``
     = 2 the pair is matched at half resolution
     (area-averaged) and the disparity brought back to full resolution (values doubled), for the
     sub-pixel step to finish at full resolution.
@@ -117,7 +125,7 @@ def sgbm_disparity(left_gray: np.ndarray, right_gray: np.ndarray, rng: Disparity
     matcher = cv2.StereoSGBM_create(
         minDisparity=rng.min_disparity, numDisparities=rng.num_disparities, blockSize=bs,
         P1=p1, P2=p2, disp12MaxDiff=params.disp12_max_diff_px, uniquenessRatio=params.uniqueness_ratio,
-        speckleWindowSize=params.speckle_window_px, speckleRange=params.speckle_range_px, preFilterCap=63,
+        speckleWindowSize=speckle_window(params, noise_grey), speckleRange=params.speckle_range_px, preFilterCap=63,
         mode=_MODES[params.mode],
     )
     lc = np.ascontiguousarray(left_gray[v0:v1, uc:u1])
