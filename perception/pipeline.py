@@ -52,12 +52,19 @@ from stereopath.perception.grid import GridSpec
 from stereopath.perception.groundplane import GroundPlane, fit_ground_plane
 from stereopath.perception.heightmap import HeightMap, build_height_map
 from stereopath.perception.image_map import GridPixels, grid_pixels, occupancy_grid, saturated_mask
-from stereopath.perception.kernels import combine_disparity
+from stereopath.perception.kernels import combine_disparity, fill_scanline_gaps
 from stereopath.perception.markers import MarkerDetection, StartPose, check_size, find_start, locate_marker, start_pose
 from stereopath.perception.noise import noise_sigma
 from stereopath.perception.runtime import blas_threads, opencv_threads, retain_freed_memory
 from stereopath.perception.scene import Reliability, SceneFeatures, SceneModel
-from stereopath.perception.stereo import DisparityRange, arena_roi, derive_range, sgbm_disparity
+from stereopath.perception.stereo import (
+    DisparityRange,
+    arena_roi,
+    derive_range,
+    penalties,
+    sgbm_disparity,
+    speckle_window,
+)
 from stereopath.perception.subpixel import merge_bands, refine_band, refine_disparity, row_bands
 from stereopath.perception.textureless import segment_disparity, untrusted_band
 from stereopath.perception.traversability import TraversabilityMap, traversability
@@ -125,7 +132,8 @@ def _arena_grid(config: PerceptionConfig, transform: PixelWorldTransform, shape:
     corners = np.array([[0, 0], [w - 1, 0], [w - 1, h - 1], [0, h - 1]], dtype=float)
     ground = transform.pixel_to_plane(corners, 0.0)
     if not np.all(np.isfinite(ground)):
-        raise ValueError("arena_size_m=None needs the whole left image to look at the ground plane")
+        raise ValueError("arena_size_m=None needs the whole left image to look at the ground plane (this camera "
+                         "sees above the horizon): give the arena's side, arena_size_m / --arena-size")
     x0, x1 = ground[:, 0].min(), ground[:, 0].max()
     y0, y1 = ground[:, 1].min(), ground[:, 1].max()
     return GridSpec.covering(math.ceil(x0 / cell) * cell, math.floor(x1 / cell) * cell,
@@ -161,8 +169,9 @@ def _disparity_range(config: PerceptionConfig, cal: StereoCalibration, transform
         return DisparityRange(sp.min_disparity, sp.num_disparities, "config")
     if cal.min_disparity is not None and cal.num_disparities is not None:
         return DisparityRange(cal.min_disparity, cal.num_disparities, "calibration")
-    if ground_depth_m is None:
-        # no camera height: search a wide range and estimate the ground from what is found
+    if ground_depth_m is None or not (math.isfinite(ground_depth_m) and ground_depth_m > 0):
+        # no camera height, or an optical axis that never meets the ground (a camera looking at the
+        # horizon): search a wide range (and, without a height, estimate the ground from what is found)
         w = cal.image_size[0] if cal.image_size is not None else 800
         return DisparityRange(0, max(16, int(math.ceil(w / 4 / 16)) * 16), "derived")
     rng = derive_range(transform.fx * transform.baseline_m, ground_depth_m, sp.max_relief_m, sp.disparity_margin,
@@ -237,9 +246,11 @@ def _seg_band(seg: Any, sp: Any, d_ground: float, roi4: tuple[int, int, int, int
     v0, v1, u0, u1 = roi4
     win = (slice(v0, v1), slice(u0, u1))
     hw = max(sp.subpixel_window_px) // 2
+    if sp.flat_band_px <= 0:
+        return untrusted_band(seg, d_ground, hw)[win]
     flat_band = cv2.dilate((seg.flat[win] & ~np.isfinite(seg.disparity_px[win])).astype(np.uint8),
                            np.ones((2 * sp.flat_band_px + 1, 2 * sp.flat_band_px + 1), np.uint8)) > 0
-    return untrusted_band(replace(seg, labels=seg.labels[win]), d_ground, hw) | flat_band
+    return untrusted_band(seg, d_ground, hw)[win] | flat_band
 
 
 def _segments(left: np.ndarray, right: np.ndarray, drange: DisparityRange, sp: Any, roi4: tuple[int, int, int, int],
@@ -287,6 +298,17 @@ def _epipolar_only(left: np.ndarray, right: np.ndarray, gray_l: np.ndarray, gray
     return _SideResult(epi, right, gray_r, time.perf_counter() - t0)
 
 
+def _sgbm_right(side: _SideResult | None, given: np.ndarray, max_error_px: float) -> np.ndarray:
+    """The right image SGBM matches: the re-aligned one only when the rows were off by more than
+    ``max_error_px`` (the reliability flag's threshold). Below that, SGBM's whole-pixel matching
+    over a block does not change with the offset (measured: the same coverage and bad pixels on
+    the KITTI pair, 0.32 px off), and a second SGBM run would double perceive's time on such pairs;
+    the sub-pixel step and the segments, which do feel it, use the re-aligned image always."""
+    if side is None or side.epi is None or not side.epi.corrected:
+        return given
+    return side.gray_r if side.epi.median_abs_dv_px > max_error_px else given
+
+
 class _SideTask:
     """The second thread's first task: the image noise, the left image in HSV (for the monocular
     stages, which run after it), the epipolar check, then the segments. The check's result is
@@ -298,11 +320,10 @@ class _SideTask:
 
     def __call__(self, left: np.ndarray, right: np.ndarray, gray_l: np.ndarray, gray_r: np.ndarray,
                  drange: DisparityRange, sp: Any, roi4: tuple[int, int, int, int],
-                 d_ground: float | None, max_error_px: float) -> _SideResult:
+                 d_ground: float | None, max_error_px: float, sigma_n: float) -> _SideResult:
         try:
             t0 = time.perf_counter()
             v0, v1, u0, u1 = roi4
-            sigma_n = noise_sigma(gray_l[v0:v1, u0:u1])
             # HSV only where the monocular stages look (their window); zero elsewhere
             hsv = np.zeros(left.shape, np.uint8)
             hsv[v0:v1, u0:u1] = cv2.cvtColor(np.ascontiguousarray(left[v0:v1, u0:u1]), cv2.COLOR_RGB2HSV_FULL)
@@ -332,7 +353,9 @@ def _disparity_features(combined: np.ndarray, roi4: tuple[int, int, int, int], d
     """From the final disparity: I(p) (5x5 median), its validity (5x5 median), FAST corners on it
     inside the arena's interior, its Canny edges there (in the window ``roi4`` only), the depth [m]
     (float32, NaN outside the matched window and where invalid); and the time taken. Corners and
-    edges lie in the interior, well inside the window, so the window is all that is searched."""
+    edges lie in the interior, well inside the window, so the window is all that is searched.
+    Depth is Z = f B / (d + doffs) (``doffs``: the principal points' offset, Middlebury's; NaN where
+    d + doffs <= 0)."""
     t0 = time.perf_counter()
     v0, v1, u0, u1 = roi4
     shape = combined.shape
@@ -349,8 +372,9 @@ def _disparity_features(combined: np.ndarray, roi4: tuple[int, int, int, int], d
     dvalid_s[win] = cv2.medianBlur(dvalid.astype(np.uint8) * 255, 5) > 0
     disp_edges_w = canny_edges(dsmooth_w, None, 0.0, f.canny_low, f.canny_high) & inside
     depth = np.full(shape, np.nan, np.float32)
+    d_w = combined[win] + np.float32(doffs_px)
     with np.errstate(divide="ignore", invalid="ignore"):
-        depth[win] = np.float32(focal_baseline) / (combined[win] + np.float32(doffs_px))
+        depth[win] = np.where(d_w > 0, np.float32(focal_baseline) / d_w, np.float32(np.nan))
     return dsmooth, dvalid_s, disp_corners, disp_edges_w, depth, time.perf_counter() - t0
 
 
@@ -514,7 +538,10 @@ def _perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any
     # result is the one of the sequential order (check, correct, match) either way.
     pool = _executor() if cfg.parallel else None
     d_ground_known = float(transform.disparity_from_depth(max(cam_h, 1e-6))) if cam_h is not None else None
-    side_args = (left, right, gray_l, gray_r, drange, sp, roi4, d_ground_known, cfg.max_epipolar_error_px)
+    # the image noise first: SGBM's penalties follow it
+    sigma_n = noise_sigma(gray_l[v0:v1, u0:u1])
+    t = tick("noise", t)
+    side_args = (left, right, gray_l, gray_r, drange, sp, roi4, d_ground_known, cfg.max_epipolar_error_px, sigma_n)
     side_task = _SideTask()
     side_future = pool.submit(side_task, *side_args) if pool is not None else None
     mono_futures = [pool.submit(_after_side, part, side_task, left, gray_l, transform, cfg, roi4)
@@ -531,15 +558,16 @@ def _perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any
 
     # disparity ----------------------------------------------------------------------------------------
     # (in parallel, speculatively on the right image as given)
-    raw = sgbm_disparity(gray_l, side.gray_r if side is not None else gray_r, drange, sp, roi5)
+    raw = sgbm_disparity(gray_l, _sgbm_right(side, gray_r, cfg.max_epipolar_error_px), drange, sp, roi5, sigma_n)
     t = tick("sgbm", t)
     if side_future is not None:
         # waited for in order, never run here instead: the monocular parts queued behind it read
         # the HSV image it makes first
         first = side_task.epipolar.result()
         t = tick("wait_epipolar", t)
-        if first.gray_r is not gray_r:  # the check re-aligned the right image: match it again
-            raw = sgbm_disparity(gray_l, first.gray_r, drange, sp, roi5)
+        if _sgbm_right(first, gray_r, cfg.max_epipolar_error_px) is not gray_r:
+            # the check found the rows misaligned by more than SGBM tolerates: match again
+            raw = sgbm_disparity(gray_l, first.gray_r, drange, sp, roi5, sigma_n)
             t = tick("sgbm", t)
         right, gray_r, sigma_n = first.right, first.gray_r, first.sigma_n
     else:
@@ -550,7 +578,8 @@ def _perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any
         # in two bands of rows: the second goes to the second thread, and comes back here if that
         # thread is still busy when the first is done (the same bands either way)
         sub_args = (gray_l, gray_r, raw, sp.subpixel_window_px, min_texture, sp.subpixel_smoothing_px)
-        sub_kw = {"max_step_px": 1.0 if sp.downscale == 1 else 1.5, "iterations": sp.subpixel_iterations}
+        sub_kw = {"max_step_px": 1.0 if sp.downscale == 1 else 1.5, "iterations": sp.subpixel_iterations,
+                  "keep_untextured": sp.keep_untextured}
         if pool is not None:
             first, *rest = row_bands(roi4, _SUBPIXEL_BANDS)
             later = [pool.submit(refine_band, *sub_args, band, **sub_kw) for band in rest]
@@ -564,6 +593,12 @@ def _perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any
     else:
         disp, med_res = raw, float("nan")
     t = tick("subpixel", t)
+    filled_px = np.zeros(shape, bool)
+    if sp.fill_max_gap_px > 0:
+        if disp is raw:
+            disp = raw.copy()
+        fill_scanline_gaps(disp, sp.fill_max_gap_px, sp.fill_max_diff_px, filled_px)
+    t = tick("fill", t)
     if side is None:
         assert side_future is not None
         side = side_future.result()
@@ -575,13 +610,16 @@ def _perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any
     t = tick("wait_segments", t)
 
     if cam_h is None:
-        vals = disp[np.isfinite(disp)]
+        vals = disp[np.isfinite(disp) & (disp > 0)]  # zero disparity: infinitely far, no height
         if vals.size < 100:
             cam_h = 1.0
         else:
             cam_h = float(transform.depth_from_disparity(np.median(vals)))
         transform = PixelWorldTransform.from_calibration(cal, cam_h)
         grid = _arena_grid(cfg, transform, shape)
+        if pool is not None:  # the monocular stages, now that the transform is known: on the second thread
+            mono_futures = [pool.submit(_after_side, part, side_task, left, gray_l, transform, cfg, roi4)
+                            for part in _MONO_PARTS]
     assert grid is not None
     arena_px = _arena_pixel_mask(grid, transform, shape, 0.0)
     n_arena = max(int(arena_px.sum()), 1)
@@ -597,6 +635,12 @@ def _perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any
         n_valid = combine_disparity(seg.disparity_px[win], band, disp[win], arena_px[win], combined[win])
     else:
         combined[win] = disp[win]
+        n_valid = int(np.count_nonzero(np.isfinite(combined[win]) & arena_px[win]))
+    # the contract of disparity.npy / depth.npy: a finite positive disparity or NaN (zero and
+    # negative disparities -- points at or beyond infinity -- carry no depth)
+    nonpos = combined[win] <= 0
+    if nonpos.any():
+        combined[win][nonpos] = np.nan
         n_valid = int(np.count_nonzero(np.isfinite(combined[win]) & arena_px[win]))
     valid_fraction = float(n_valid) / n_arena
 
@@ -721,8 +765,8 @@ def _perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any
     t = tick("pose", t)
 
     # features ------------------------------------------------------------------------------------------
-    dsmooth, dvalid_s, disp_corners, disp_edges_w, depth, t_dfeat = _collect(dfeat_future, _disparity_features,
-                                                                             *dfeat_args)
+    dsmooth, dvalid_s, disp_corners, disp_edges_w, depth, t_dfeat = _collect(
+        dfeat_future, _disparity_features, *dfeat_args)
     timings["features_corners"] = timings.get("features_corners", 0.0) + t_dfeat
     t = tick("wait_features", t)
     img_corners = mono["image_corners"]
@@ -812,11 +856,67 @@ def _perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any
                               tmap.noise_m if tmap is not None else float("nan"), height_source, tuple(flags))
     status["reliability"] = "ok" if not flags else "unreliable: " + ", ".join(flags)
     t = tick("reliability", t)
+    stages = _stages(cfg, cal, height_source, epi, seg, int(filled_px.sum()), relevelled, plane, tmap, marker,
+                     start, goal, mono, features, sigma_n)
     timings["total"] = time.perf_counter() - t_all
 
     return SceneModel(grid, hm.height_m, hm.measured, hm.silhouette, hm.filled, obstacles, tmap, image_occ,
                       features, start, start_error, goal, goal_error, plane, transform, combined, depth, drange,
-                      reliability, status, timings, cfg)
+                      reliability, status, timings, cfg, filled_px, stages)
+
+
+def _stages(cfg: PerceptionConfig, cal: StereoCalibration, height_source: str, epi: Any, seg: Any, n_filled: int,
+            relevelled: tuple[float, float] | None, plane: GroundPlane | None, tmap: TraversabilityMap | None,
+            marker: MarkerDetection | None, start: StartPose | None, goal: GoalDetection | None,
+            mono: dict[str, Any], features: SceneFeatures, sigma_n: float) -> dict[str, str]:
+    """Which stages ran (and what they found) and why the others were skipped: ``scene.stages``."""
+    sp = cfg.stereo
+    off = "skipped: switched off in the configuration"
+    out: dict[str, str] = {}
+    if not sp.epipolar_check:
+        out["epipolar_check"] = off
+    elif epi is None:
+        out["epipolar_check"] = "skipped: no features to track"
+    else:
+        out["epipolar_check"] = (f"ran: median |dv| {epi.median_abs_dv_px:.2f} px"
+                                 + (", right image re-aligned" if epi.corrected else ""))
+    p1, p2 = penalties(sp, sigma_n)
+    out["sgbm"] = (f"ran: block {sp.block_size_px}, P1 {p1}, P2 {p2} (image noise {sigma_n:.1f} grey), "
+                   + (f"speckle filter {speckle_window(sp, sigma_n)} px / {sp.speckle_range_px} px"
+                      if speckle_window(sp, sigma_n) > 0 else
+                      f"no speckle filter (noise below {sp.speckle_min_noise_grey:g} grey or switched off)"))
+    out["subpixel"] = "ran" + (" (untextured pixels keep SGBM's value)" if sp.keep_untextured else "") \
+        if sp.subpixel else off
+    out["scanline_fill"] = f"ran: {n_filled} px filled" if sp.fill_max_gap_px > 0 else off
+    if not sp.textureless_segments:
+        out["untextured_segments"] = off
+    else:
+        out["untextured_segments"] = f"ran: {len(seg.segments) if seg is not None else 0} segments matched"
+    out["camera_height"] = ("from the calibration" if height_source == "calibration" else
+                            "estimated from the median disparity: the calibration has no camera_height_m or left_pose")
+    out["height_map"] = "ran" if plane is not None else "ran: too few measured cells for a ground plane"
+    if height_source != "calibration":
+        out["ground_relevel"] = "skipped: no camera height in the calibration (nothing to re-level against)"
+    elif not cfg.maps.relevel_ground:
+        out["ground_relevel"] = off
+    elif plane is None:
+        out["ground_relevel"] = "skipped: no ground plane"
+    else:
+        out["ground_relevel"] = "ran: disparities rescaled onto Z = 0" if relevelled is not None else \
+            "ran: the ground plane lies at Z = 0, nothing rescaled"
+    out["traversability"] = "ran" if tmap is not None else "skipped: no ground plane"
+    out["marker"] = "ran: found" if marker is not None else f"ran: no marker ({mono['marker_reason']})"
+    if marker is not None and start is None:
+        out["start_pose"] = "skipped: the marker's pose failed its checks"
+    else:
+        out["start_pose"] = "ran" if start is not None else "skipped: no marker"
+    out["goal"] = "ran: found" if goal is not None else f"ran: no circle ({mono['goal_reason']})"
+    out["features"] = (f"ran: {len(features.image_corners_px)} image corners, {len(features.disparity_corners_px)} "
+                       f"disparity corners, {len(features.segments_px)} segments")
+    out["corner_elimination"] = "ran: against " + (" and ".join(
+        k for k, v in (("the start", start), ("the goal", goal)) if v is not None) or "the ground plane's level "
+        "(no start, no goal)")
+    return out
 
 
 def detect_start(image: np.ndarray, calibration: Mapping[str, Any], config: PerceptionConfig | None = None,

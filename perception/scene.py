@@ -6,6 +6,7 @@ Image quantities are in left-image pixels (u right, v down). The model holds no 
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 from typing import Any
@@ -13,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from stereopath.perception.calibration import PixelWorldTransform
+from stereopath.perception.confidence import disparity_confidence
 from stereopath.perception.config import PerceptionConfig
 from stereopath.perception.epipolar import EpipolarCheck
 from stereopath.perception.errors import GoalNotFoundError, InsufficientDisparityError, MarkerNotFoundError
@@ -112,7 +114,9 @@ class SceneModel:
     flags; ``valid`` = measured | silhouette. ``obstacles``: the traversability grid (True = not
     traversable, not inflated); ``image_occupancy``: the paper's single-image grid. ``start`` /
     ``goal`` are None when not found, with ``start_error`` / ``goal_error`` saying why.
-    ``status`` maps each stage to "ok" or its failure reason; ``timings_s`` each stage's time [s] (stages
+    ``status`` maps each stage to "ok" or its failure reason; ``stages`` says which stages ran
+    and why the others were skipped; ``confidence`` is the disparity's per-pixel confidence;
+    ``timings_s`` each stage's time [s] (stages
     on the second thread overlap the others; ``wait_*`` is time this thread spent waiting for it).
     """
 
@@ -138,8 +142,19 @@ class SceneModel:
     status: dict[str, str]
     timings_s: dict[str, float]
     config: PerceptionConfig = field(repr=False)
+    # pixels whose disparity was interpolated across a scanline gap (StereoParams.fill_max_gap_px)
+    scanline_filled: np.ndarray | None = field(default=None, repr=False)
+    # each stage: "ran: ..." or "skipped: why" (no camera height, no marker, no circle, switched off)
+    stages: dict[str, str] = field(default_factory=dict)
 
     # --- convenience ---------------------------------------------------------------------------
+    @functools.cached_property
+    def confidence(self) -> np.ndarray:
+        """Per-pixel confidence of ``disparity_px`` in [0, 1], 0 where it is NaN
+        (:func:`stereopath.perception.confidence.disparity_confidence`; computed on first use, so
+        perceive() does not pay for it)."""
+        return disparity_confidence(self.disparity_px, self.scanline_filled)
+
     @property
     def valid(self) -> np.ndarray:
         return self.measured | self.silhouette
@@ -186,6 +201,7 @@ class SceneModel:
         tm = self.traversability
         out = {
             "status": dict(self.status),
+            "stages": dict(self.stages),
             "start": None if self.start is None else self.start.to_dict(),
             "start_error": self.start_error,
             "goal": None if self.goal is None else self.goal.to_dict(),

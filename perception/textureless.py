@@ -18,6 +18,7 @@ top); the segment's top height is the largest end disparity (robust median over 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import cv2
@@ -34,6 +35,7 @@ class Segment:
     bbox_px: tuple[int, int, int, int]  # u0, v0, u1, v1 (inclusive)
     top_disparity_px: float
     rows_matched: int
+    bottom_disparity_px: float = float("nan")  # robust smallest end disparity (a box: its ground contact)
 
 
 @dataclass(frozen=True)
@@ -66,6 +68,36 @@ def _all_channels_within(grad: np.ndarray, tolerance: float, out: np.ndarray) ->
             out[r, c] = g <= tolerance
 
 
+WHITE_SHARE = 0.9  # white noise gives sqrt(8/9) = 0.94 (see untextured_regions)
+QUANTISATION_GREY = 1.0  # a region varying by at most this much inside is flat whatever its spectrum
+
+
+def untextured(rgb: np.ndarray, region: np.ndarray) -> bool:
+    """Is the region (bool mask over the crop ``rgb``) untextured -- flat up to quantisation or noise?
+
+    Inside the region (eroded by one pixel, away from its outline) the grey level's standard
+    deviation s and that of its 3x3 high-pass h = I - box3(I) are measured. White noise of any
+    level gives h / s = sqrt(1 - 1/9) = 0.94; smooth shading or fine texture (what real
+    photographs show in their "flat" regions) puts most of its variance at low frequencies, so
+    h / s is smaller (0.2-0.88 measured on the Middlebury and KITTI pairs' regions). The region is
+    untextured when s <= QUANTISATION_GREY or h / s >= WHITE_SHARE: a flat-lit surface plus sensor
+    noise, nothing for area matching to hold on. (The threshold is the white-noise value minus
+    5 %, not a value fitted to a scene.)
+    """
+    g = cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2GRAY) if rgb.ndim == 3 else rgb
+    g = g.astype(np.float32)
+    inner = cv2.erode(region.astype(np.uint8), np.ones((3, 3), np.uint8), borderType=cv2.BORDER_CONSTANT,
+                      borderValue=0) > 0
+    if int(inner.sum()) < 2:
+        return False
+    hp = g - cv2.blur(g, (3, 3), borderType=cv2.BORDER_REPLICATE)
+    gv, hv = g[inner].astype(np.float64), hp[inner].astype(np.float64)
+    var = float(gv.var())
+    if math.sqrt(var) <= QUANTISATION_GREY:
+        return True
+    return math.sqrt(float(np.mean(hv * hv)) / var) >= WHITE_SHARE
+
+
 def _row_ends(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """For each row: has-any, first and last True column."""
     any_ = mask.any(axis=1)
@@ -83,7 +115,10 @@ def segment_disparity(left_rgb: np.ndarray, right_rgb: np.ndarray, d_min: float,
     interest; segments touching its border (e.g. the sky-like background around the arena) are
     skipped, as are segments below ``min_area_px`` or without a partner in the right image.
     With image noise (``noise_grey`` > 1.5 grey levels) flatness is tested on a 5x5 median of the
-    images, and a segment must vary inside by no more than 2 x the noise (noise alone, no texture).
+    images. A region counts as untextured only when :func:`untextured` says so (it varies
+    inside by at most one grey level, or its variation is white noise); smooth shading -- the
+    "flat" regions of real photographs, where area matching does find the surface -- is left to
+    area matching, and neither matched nor reported in ``flat``.
     """
     raw_left = left_rgb
     if noise_grey > 1.5:
@@ -105,16 +140,20 @@ def segment_disparity(left_rgb: np.ndarray, right_rgb: np.ndarray, d_min: float,
     x_, y_, bw_, bh_, area_ = (stats_l[:, i] for i in range(5))
     big = area_ >= min_area_px
     big[0] = False
+    cand = np.flatnonzero(big & (x_ > 0) & (y_ > 0) & (x_ + bw_ < cols_c) & (y_ + bh_ < rows_c))
+    cand = cand[cand > 0]
+    # the candidates must be untextured (a region touching the window's border is never matched:
+    # it stays in ``flat`` as found)
+    for k in cand:
+        x, y, bw, bh, _ = (int(v) for v in stats_l[k])
+        if not untextured(raw_left[v0 + y:v0 + y + bh, u0 + x:u0 + x + bw], lab_l[y:y + bh, x:x + bw] == k):
+            big[k] = False
+    cand = cand[big[cand]]
     # one pixel wider: the 3x3 flatness test misses a flat region's own rim
     flat_out[v0:v1, u0:u1] = cv2.dilate(label_lookup(big, lab_l).astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
-    cand = np.flatnonzero((area_ >= min_area_px) & (x_ > 0) & (y_ > 0) & (x_ + bw_ < cols_c) & (y_ + bh_ < rows_c))
-    for k in cand[cand > 0]:
+    for k in cand:
         x, y, bw, bh, area = (int(v) for v in stats_l[k])
         sub_l = lab_l[y:y + bh, x:x + bw] == k
-        if noise_grey > 1.5:
-            inner = raw_left[v0 + y:v0 + y + bh, u0 + x:u0 + x + bw][sub_l].astype(np.float32)
-            if float(inner.std(axis=0).max()) > 2.0 * noise_grey:
-                continue  # smooth texture, not a flat surface
         # the right image's window where the partner can be: the segment shifted by the disparity
         # range (plus a 2-px rim for the flatness test), searched on its own
         ur0 = max(x + u0 - int(np.ceil(d_max)) - 3, 0)
@@ -158,6 +197,9 @@ def segment_disparity(left_rgb: np.ndarray, right_rgb: np.ndarray, d_min: float,
         ends_max = np.maximum(da_s, db_s)
         lo, hi = np.percentile(ends_max, [25, 75])
         d_top = float(np.mean(ends_max[(ends_max >= lo) & (ends_max <= hi)]))
+        ends_min = np.minimum(da_s, db_s)
+        lo_b, hi_b = np.percentile(ends_min, [25, 75])
+        d_bottom = float(np.mean(ends_min[(ends_min >= lo_b) & (ends_min <= hi_b)]))
         rows = r0 - v0 + idx  # left crop rows
         a = a_l[idx].astype(np.float32)
         b = b_l[idx].astype(np.float32)
@@ -172,7 +214,7 @@ def segment_disparity(left_rgb: np.ndarray, right_rgb: np.ndarray, d_min: float,
         top[v0 + rows[rr], u0 + c_lo + cc] = d_top
         labels_out[v0 + rows[rr], u0 + c_lo + cc] = k
         segments.append(Segment(int(k), area, (x + u0, y + v0, x + u0 + bw - 1, y + v0 + bh - 1), d_top,
-                                int(len(idx))))
+                                int(len(idx)), d_bottom))
     return SegmentDisparity(disp, top, labels_out, tuple(segments), flat_out)
 
 
@@ -213,15 +255,27 @@ def _median5_mean5(v: np.ndarray) -> np.ndarray:
 def untrusted_band(seg: SegmentDisparity, ground_disparity_px: float, half_window_px: int) -> np.ndarray:
     """Pixels next to matched segments whose area-based disparity is not to be trusted.
 
-    Horizontally the band spans the disparity jump between the segment's top and the ground (the
-    strip one camera sees and the other does not) plus half a matching window; vertically half a
-    window.
+    Horizontally the band around a segment spans its own disparity jump -- between its top and
+    its bottom end (a box: the top edge and the ground contact), the strip one camera sees and the
+    other does not -- plus half a matching window; vertically half a window. (The jump is each
+    segment's own: measured from its two silhouette ends, it needs no ground level, and a flat
+    region of a real photograph, whose ends lie at one depth, gets half a window.)
+    ``ground_disparity_px`` bounds the jump of a segment whose bottom end was not measured.
     """
     mask = seg.labels > 0
+    out = np.zeros_like(mask)
     if not mask.any():
-        return np.zeros_like(mask)
-    tops = [s.top_disparity_px for s in seg.segments]
-    jump = max(0.0, max(tops) - ground_disparity_px) if tops else 0.0
-    hw = int(np.ceil(jump)) + half_window_px
-    kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (2 * hw + 1, 2 * half_window_px + 1))
-    return cv2.dilate(mask.astype(np.uint8), kernel).astype(bool) & ~mask
+        return out
+    h, w = mask.shape
+    for s in seg.segments:
+        bottom = s.bottom_disparity_px if np.isfinite(s.bottom_disparity_px) else ground_disparity_px
+        hw = int(np.ceil(max(0.0, s.top_disparity_px - bottom))) + half_window_px
+        u0, v0, u1, v1 = s.bbox_px
+        a0, a1 = max(v0 - half_window_px, 0), min(v1 + half_window_px + 1, h)
+        b0, b1 = max(u0 - hw, 0), min(u1 + hw + 1, w)
+        own = (seg.labels[a0:a1, b0:b1] == s.label).astype(np.uint8)
+        if not own.any():
+            continue
+        kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (2 * hw + 1, 2 * half_window_px + 1))
+        out[a0:a1, b0:b1] |= cv2.dilate(own, kernel, borderType=cv2.BORDER_CONSTANT, borderValue=0).astype(bool)
+    return out & ~mask

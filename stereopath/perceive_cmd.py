@@ -1,7 +1,9 @@
 """``stereopath perceive LEFT RIGHT --calib CALIB.json --out DIR``: perception on any stereo pair.
 
-Writes DIR/disparity.npy (float32 px, NaN invalid), DIR/depth.npy (float32 m, NaN invalid),
-DIR/scene.json (what was found and what was not, the reliability flags, timings) and
+Writes DIR/disparity.npy (float32 px, finite positive or NaN), DIR/depth.npy (float32 m, finite
+positive or NaN), DIR/confidence.npy (float32 in [0, 1] per pixel, 0 where the disparity is NaN),
+DIR/scene.json (what was found and what was not, which stages ran and why others were skipped,
+the reliability flags, timings) and
 DIR/overlay.png (the paper's figure style: disparity corners as red asterisks, image corners as
 green plus signs, Hough segment endpoints as red crosses, the start and the goal). A pair with
 no marker or no goal still yields disparity, depth and features, with exit code 0; bad inputs
@@ -26,7 +28,7 @@ from stereopath.cli import UsageError, prepare_out_dir, user_errors_exit_2
 
 _UNIT_M = {"m": 1.0, "cm": 0.01, "mm": 0.001}
 #: the files ``perceive`` writes into --out
-OUTPUT_FILES = ("disparity.npy", "depth.npy", "scene.json", "overlay.png")
+OUTPUT_FILES = ("disparity.npy", "depth.npy", "confidence.npy", "scene.json", "overlay.png")
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -123,6 +125,13 @@ def check_marker_id(marker_id: int, dictionary: str) -> None:
                          f"allowed 0-{n - 1}")
 
 
+def positive_or_nan(values: np.ndarray) -> np.ndarray:
+    """float32 copy with every value that is not finite and positive set to NaN (the outputs' contract)."""
+    out = np.asarray(values, dtype=np.float32).copy()
+    out[~(np.isfinite(out) & (out > 0))] = np.nan
+    return out
+
+
 @user_errors_exit_2("perceive")
 def run(args: argparse.Namespace) -> int:
     from stereopath import perception
@@ -145,8 +154,9 @@ def run(args: argparse.Namespace) -> int:
         scene = perception.perceive(left, right, calib, cfg)
     except (ValueError, OSError) as err:  # e.g. an invalid calibration
         raise UsageError(str(err)) from None
-    np.save(out / "disparity.npy", scene.disparity_px.astype(np.float32))
-    np.save(out / "depth.npy", scene.depth_m.astype(np.float32))
+    np.save(out / "disparity.npy", positive_or_nan(scene.disparity_px))
+    np.save(out / "depth.npy", positive_or_nan(scene.depth_m))
+    np.save(out / "confidence.npy", scene.confidence.astype(np.float32))
     summary = scene.to_json_dict()
     summary["inputs"] = {"left": str(args.left), "right": str(args.right), "calib": str(args.calib),
                          "calib_format": loaded.format, "rectified": loaded.stereo is not None}
