@@ -119,7 +119,15 @@ class StereoPathConfig:
     reward_time_penalty_per_s: float = 0.1
     reward_success_bonus: float = 10.0
 
+    # --- observation and rendering (Gymnasium integration) -------------------------------------------
+    # False: the survey pair leaves every step's observation and is handed out once, in reset's
+    # info["survey"] = {"left", "right"} (RL, vector envs: ~3.8 MB less per env and step at 800x800)
+    survey_in_observation: bool = True
+    render_width_px: int = 400  # size of render()'s top view and of the human-mode window
+    render_height_px: int = 400
+
     def __post_init__(self) -> None:
+        self._normalise_json_forms()
         if self.difficulty not in DIFFICULTIES:
             raise ValueError(f"difficulty={self.difficulty!r} is not one of {DIFFICULTIES}")
         _check_range("arena_size_m", self.arena_size_m, 3.0, 40.0)
@@ -205,6 +213,13 @@ class StereoPathConfig:
         for name in ("reward_progress_per_m", "reward_collision_penalty", "reward_time_penalty_per_s",
                      "reward_success_bonus"):
             _check_range(name, getattr(self, name), 0.0, 1e4)
+        if not isinstance(self.survey_in_observation, bool):
+            raise ValueError(f"survey_in_observation={self.survey_in_observation!r} must be True or False")
+        for name in ("render_width_px", "render_height_px"):
+            v = getattr(self, name)
+            if not isinstance(v, (int, np.integer)) or isinstance(v, bool):
+                raise ValueError(f"{name}={v!r} must be an integer in [64, 2048]")
+            _check_range(name, v, 64, 2048)
         half_view = self.altitude_m * math.tan(math.radians(self.fov_deg) / 2.0)
         aspect = self.image_width_px / self.image_height_px
         need = self.arena_size_m / 2.0 + 0.5 * (self.baseline_m + abs(self.baseline_error_m))
@@ -213,6 +228,42 @@ class StereoPathConfig:
                 f"the arena ({self.arena_size_m} m) must lie in view of both cameras: raise altitude_m "
                 f"({self.altitude_m}) or fov_deg ({self.fov_deg}), or shrink arena_size_m/baseline_m"
             )
+
+    def _normalise_json_forms(self) -> None:
+        """Accept the JSON forms of the array and pair fields (lists), as ``EnvSpec.to_json`` writes them.
+
+        ``heightmap`` / ``heightmap_texture`` given as nested lists become float64 / uint8 arrays and
+        (min, max) pairs given as lists become tuples, so a spec read back with ``EnvSpec.from_json``
+        builds the same config. Nothing else is converted: out-of-range values are still rejected below.
+        """
+        if isinstance(self.heightmap, (list, tuple)):
+            object.__setattr__(self, "heightmap", np.asarray(self.heightmap, dtype=np.float64))
+        if isinstance(self.heightmap_texture, (list, tuple)):
+            tex = np.asarray(self.heightmap_texture)
+            if tex.size and (not np.issubdtype(tex.dtype, np.integer) or tex.min() < 0 or tex.max() > 255):
+                raise ValueError("heightmap_texture given as a list must hold integers in [0, 255]")
+            object.__setattr__(self, "heightmap_texture", tex.astype(np.uint8))
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, list) and len(v) == 2 and f.name not in ("heightmap", "heightmap_texture"):
+                object.__setattr__(self, f.name, tuple(v))
+
+    def to_kwargs(self) -> dict[str, Any]:
+        """This config as JSON-safe ``gym.make`` keywords (arrays as nested lists, pairs as lists).
+
+        ``StereoPathConfig(**cfg.to_kwargs()) == cfg`` (arrays compare equal element-wise).
+        """
+        out: dict[str, Any] = {}
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, np.ndarray):
+                v = v.tolist()
+            elif isinstance(v, tuple):
+                v = [x.item() if isinstance(x, np.generic) else x for x in v]
+            elif isinstance(v, np.generic):
+                v = v.item()
+            out[f.name] = v
+        return out
 
     # --- derived quantities (documented capability and margins) ------------------------------------
     @property

@@ -68,9 +68,18 @@ def _c_stdout_discarded() -> Iterator[None]:
 class Sim:
     """One physics world, one client. ``close()`` is idempotent."""
 
-    def __init__(self, physics_hz: int) -> None:
+    def __init__(self, physics_hz: int, gui_size_px: tuple[int, int] | None = None) -> None:
+        """``gui_size_px=(width, height)`` opens PyBullet's GUI window of that size instead of the
+        headless DIRECT client (PyBullet allows one GUI client per process)."""
+        self.gui = gui_size_px is not None
         with _c_stdout_discarded():
-            self.client = bullet_client.BulletClient(connection_mode=pybullet.DIRECT)
+            if gui_size_px is None:
+                self.client = bullet_client.BulletClient(connection_mode=pybullet.DIRECT)
+            else:
+                w, h = gui_size_px
+                self.client = bullet_client.BulletClient(connection_mode=pybullet.GUI,
+                                                         options=f"--width={int(w)} --height={int(h)}")
+                self.client.configureDebugVisualizer(pybullet.COV_ENABLE_GUI, 0)
         self.physics_hz = physics_hz
         self._tmp = Path(tempfile.mkdtemp(prefix="stereopath_"))
         self._bodies: dict[str, int] = {}
@@ -78,6 +87,7 @@ class Sim:
         self._closed = False
         self._marker_png: Path | None = None
         self._marker_id: int | None = None
+        self._n_textures = 0  # ground textures written so far (each under a new name)
 
     # --- world building ------------------------------------------------------------------------
     def reset_world(self) -> None:
@@ -113,7 +123,13 @@ class Sim:
         size_x, size_y = (cols - 1) * cell, (rows - 1) * cell
         center = (terrain.origin_m[0] + size_x / 2, terrain.origin_m[1] + size_y / 2, zmid)
         body = c.createMultiBody(0, shape, basePosition=center)
-        tex_path = self._tmp / "ground.png"
+        # a new file name per terrain: PyBullet caches textures by file name across resetSimulation, so a
+        # reused name rendered the previous scene's texture (the survey then depended on the env's history)
+        self._n_textures += 1
+        tex_path = self._tmp / f"ground_{self._n_textures}.png"
+        for old in self._tmp.glob("ground_*.png"):
+            if old != tex_path:
+                old.unlink()
         # the heightfield maps the texture rotated by 180 deg (row 0 south, column 0 east); rotate it so
         # that texture row 0 lies north (+y, the image top) and column 0 west, as the drone sees it
         cv2.imwrite(str(tex_path), cv2.cvtColor(np.ascontiguousarray(terrain.texture_rgb[::-1, ::-1]),

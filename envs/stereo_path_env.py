@@ -2,13 +2,19 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import os
+import sys
+import time
 from typing import Any
 
 import cv2
 import gymnasium as gym
 import numpy as np
+import pybullet
 from gymnasium import spaces
+from gymnasium.envs.registration import EnvSpec
 
 from stereopath.envs.cameras import PinholeCamera, StereoRig, make_rig, nadir_camera, rotation_xyz
 from stereopath.envs.config import StereoPathConfig, config_from_kwargs
@@ -35,7 +41,9 @@ class StereoPathEnv(gym.Env):
     **Observation** (``Dict``; nothing in it is ground truth unless ``privileged=True``):
 
     - ``left``, ``right``: the stereo survey pair taken at reset, ``(H, W, 3)`` uint8 RGB, repeated
-      (as fresh copies) at every step.
+      (as fresh copies) at every step. With ``survey_in_observation=False`` they are left out of the
+      observation (space and values) and handed out once, in reset's ``info["survey"]`` =
+      ``{"left", "right"}`` -- for RL and vector envs, which otherwise copy ~3.8 MB per env and step.
     - ``tracking``: the drone's latest tracking image of the UGV, ``(R, R, 3)`` uint8, a window of the
       left camera's sensor (``tracking_roi_px``); rendered at ``tracking_hz``, between renders the
       last image is repeated. ``tracking_origin_px`` = (u0, v0) of that window on the full sensor, so a
@@ -77,14 +85,29 @@ class StereoPathEnv(gym.Env):
 
     **Ground truth** for evaluation code and tests: ``env.unwrapped.ground_truth()``.
 
-    **Rendering**: ``render_mode="rgb_array"`` returns a 400x400 top view with the UGV's trail.
+    **Rendering**: ``render_mode="rgb_array"``: ``render()`` returns a top view with the UGV's trail,
+    ``render_width_px`` x ``render_height_px`` (400 x 400). ``render_mode="human"``: PyBullet's own GUI
+    window of that size, updated at every reset and step and paced to real time (``render_fps``); it
+    needs a display (on Linux ``DISPLAY`` or ``WAYLAND_DISPLAY``; without one the constructor raises
+    ``RuntimeError`` saying so) and PyBullet allows one GUI per process. ``metadata["render_fps"]`` is
+    per instance and equals ``control_hz`` (one frame per step), so ``RecordVideo`` (``pip install
+    "stereopath[video]"``: moviepy) writes real-time videos.
+
+    **Spec and pickling**: ``env.spec`` keeps its ``gym.make`` keywords in JSON form (arrays such as
+    ``heightmap`` as nested lists, a ``config=`` object as its fields), so ``env.spec.to_json()`` works
+    and ``gym.make(EnvSpec.from_json(...))`` builds the same config. ``pickle``/``copy.deepcopy`` of an
+    env give the env as constructed -- same config, render mode and random generator state -- but not
+    the episode in progress: PyBullet's world lives in a process-local physics client that cannot be
+    serialised, so the copy must be ``reset()`` before ``step()``.
 
     Version history:
 
-    - v0: initial release.
+    - v0: initial release. Additions that keep the default contract: ``render_mode="human"``,
+      render size options, per-instance ``render_fps``, ``survey_in_observation``, JSON-safe spec, pickling.
     """
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 20}
+    # the class's metadata (what gym.make checks); each instance's render_fps follows its control_hz
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 20}
 
     def __init__(self, render_mode: str | None = None, **kwargs: Any) -> None:
         self.config: StereoPathConfig = config_from_kwargs(**kwargs)
@@ -92,7 +115,13 @@ class StereoPathEnv(gym.Env):
             raise ValueError(f"render_mode={render_mode!r} must be None or one of {self.metadata['render_modes']}")
         self.render_mode = render_mode
         cfg = self.config
-        self._sim: Sim | None = Sim(cfg.physics_hz)
+        self.metadata = {**type(self).metadata, "render_fps": cfg.control_hz}
+        self._sim: Sim | None = None  # set last, once nothing else can fail (close() stays safe)
+        gui_size = None
+        if render_mode == "human":
+            _require_display()
+            gui_size = (cfg.render_width_px, cfg.render_height_px)
+        self._last_frame_s = 0.0
         w, h, r = cfg.image_width_px, cfg.image_height_px, cfg.tracking_roi_px
         # measured wheel odometry cannot exceed twice the motor limits plus ten noise sigmas
         odom_hi = np.array([2 * cfg.ugv_max_speed_mps + 10 * cfg.odom_speed_noise_mps,
@@ -100,6 +129,8 @@ class StereoPathEnv(gym.Env):
         obs = {
             "left": spaces.Box(0, 255, (h, w, 3), np.uint8),
             "right": spaces.Box(0, 255, (h, w, 3), np.uint8),
+        } if cfg.survey_in_observation else {}
+        obs |= {
             "tracking": spaces.Box(0, 255, (r, r, 3), np.uint8),
             "tracking_origin_px": spaces.Box(np.array([0, 0]), np.array([w - r, h - r]), (2,), np.int32),
             "tracking_time_s": spaces.Box(0.0, MAX_TIME_S, (1,), np.float32),
@@ -119,6 +150,13 @@ class StereoPathEnv(gym.Env):
         # the drone's own marker tracker (places the tracking window; never sees the true pose)
         self._aruco = cv2.aruco.ArucoDetector(cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_4X4_50),
                                               cv2.aruco.DetectorParameters())
+        try:
+            self._sim = Sim(cfg.physics_hz, gui_size_px=gui_size)
+        except pybullet.error as err:
+            if gui_size is None:
+                raise
+            raise RuntimeError(f"render_mode='human' could not open PyBullet's GUI ({err}); PyBullet allows "
+                               "one GUI client per process: close the other human-mode env first") from err
 
     # --- Gymnasium API ---------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[dict, dict]:
@@ -178,6 +216,11 @@ class StereoPathEnv(gym.Env):
             "ugv": self.ugv_capability(),
             "score": self._scorer.score.as_dict(),
         }
+        if not cfg.survey_in_observation:
+            info["survey"] = {"left": left.copy(), "right": right.copy()}
+        if self.render_mode == "human":
+            sim.client.removeAllUserDebugItems()
+            self._render_human()
         return self._observation(pose), info
 
     def step(self, action: Any) -> tuple[dict, float, bool, bool, dict]:
@@ -237,14 +280,17 @@ class StereoPathEnv(gym.Env):
             "action_saturated": bool(np.any(sat != a)), "termination": reason,
             "tracking_updated": tracking_updated, "score": self._scorer.score.as_dict(),
         }
+        if self.render_mode == "human":
+            self._render_human()
         return self._observation(pose), reward, terminated, False, info
 
     def render(self) -> np.ndarray | None:
+        """``rgb_array``: the top view with the trail; ``human``: the GUI is drawn by reset/step (None)."""
         if self.render_mode != "rgb_array" or self._sim is None or self._rig is None:
             return None
         cfg = self.config
-        size = 400
-        cam = nadir_camera(np.array([0.0, 0.0, cfg.altitude_m]), cfg.fov_deg, size, size)
+        cam = nadir_camera(np.array([0.0, 0.0, cfg.altitude_m]), cfg.fov_deg, cfg.render_width_px,
+                           cfg.render_height_px)
         img = self._sim.render(cam)
         trail = np.array(self._trail)
         pts = cam.project(np.c_[trail, np.zeros(len(trail))])
@@ -253,10 +299,30 @@ class StereoPathEnv(gym.Env):
         return img
 
     def close(self) -> None:
-        if self._sim is not None:
+        if getattr(self, "_sim", None) is not None:
             self._sim.close()
             self._sim = None
         super().close()
+
+    # --- spec and pickling ----------------------------------------------------------------------------
+    @property
+    def spec(self) -> EnvSpec | None:  # type: ignore[override]
+        return getattr(self, "_spec", None)
+
+    @spec.setter
+    def spec(self, value: EnvSpec | None) -> None:
+        """``gym.make`` sets the spec after construction; its keywords are kept in JSON form."""
+        self._spec = _json_safe_spec(value)
+
+    def __getstate__(self) -> dict[str, Any]:
+        """The env as constructed (config, render mode, random generator), not the episode: see the class doc."""
+        return {"config": self.config, "render_mode": self.render_mode, "spec": self.spec,
+                "np_random": self._np_random, "np_random_seed": self._np_random_seed}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__init__(render_mode=state["render_mode"], config=state["config"])  # type: ignore[misc]
+        self._spec = state["spec"]
+        self._np_random, self._np_random_seed = state["np_random"], state["np_random_seed"]
 
     # --- accessors for evaluation code and tests --------------------------------------------------
     def ground_truth(self) -> Terrain:
@@ -288,6 +354,22 @@ class StereoPathEnv(gym.Env):
         }
 
     # --- internals ------------------------------------------------------------------------------
+    def _render_human(self) -> None:
+        """One frame of the GUI: the camera over the arena, the trail's new segment, real-time pacing."""
+        assert self._sim is not None
+        c, cfg = self._sim.client, self.config
+        if len(self._trail) == 1:
+            c.resetDebugVisualizerCamera(cameraDistance=1.1 * cfg.arena_size_m, cameraYaw=0.0, cameraPitch=-70.0,
+                                         cameraTargetPosition=[0.0, 0.0, 0.0])
+        else:
+            (x0, y0), (x1, y1) = self._trail[-2], self._trail[-1]
+            c.addUserDebugLine([x0, y0, 0.05], [x1, y1, 0.05], lineColorRGB=[1.0, 0.15, 0.15], lineWidth=3.0)
+        # one frame per control step shown at render_fps = control_hz: simulated time runs at wall-clock speed
+        wait = self._last_frame_s + 1.0 / self.metadata["render_fps"] - time.perf_counter()
+        if wait > 0:
+            time.sleep(wait)
+        self._last_frame_s = time.perf_counter()
+
     def _true_right_camera(self, rng: np.random.Generator) -> PinholeCamera:
         cfg = self.config
         assert self._rig is not None
@@ -374,9 +456,8 @@ class StereoPathEnv(gym.Env):
         return None
 
     def _observation(self, pose: np.ndarray) -> dict:
-        obs = {
-            "left": self._left.copy(),
-            "right": self._right.copy(),
+        obs = {"left": self._left.copy(), "right": self._right.copy()} if self.config.survey_in_observation else {}
+        obs |= {
             "tracking": self._tracking_img.copy(),
             "tracking_origin_px": self._tracking_origin.copy(),
             "tracking_time_s": np.array([self._tracking_time], np.float32),
@@ -388,6 +469,40 @@ class StereoPathEnv(gym.Env):
             obs["ugv_pose"] = np.array([pose[0], pose[1], pose[5]], np.float32)
             obs["goal_xy"] = np.array(self._terrain.goal_xy_m, np.float32)
         return obs
+
+
+def _require_display() -> None:
+    """PyBullet's GUI needs a display: on Linux (X11/Wayland) say so clearly instead of crashing in C."""
+    if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        raise RuntimeError("render_mode='human' opens PyBullet's GUI window and needs a display, but neither "
+                           "DISPLAY nor WAYLAND_DISPLAY is set; on a headless machine use render_mode='rgb_array' "
+                           "(or run under xvfb-run)")
+
+
+def _json_safe(value: Any) -> Any:
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, (tuple, list)):
+        return [_json_safe(v) for v in value]
+    if isinstance(value, dict):
+        return {k: _json_safe(v) for k, v in value.items()}
+    return value
+
+
+def _json_safe_spec(spec: EnvSpec | None) -> EnvSpec | None:
+    """The spec with its keywords in JSON form: arrays as nested lists, a ``config=`` object as its fields
+    (each field, then the explicit overrides), so ``to_json`` works and the keywords rebuild the same config."""
+    if spec is None or not spec.kwargs:
+        return spec
+    kwargs = dict(spec.kwargs)
+    cfg = kwargs.pop("config", None)
+    if isinstance(cfg, StereoPathConfig):
+        kwargs = {**cfg.to_kwargs(), **kwargs}
+    elif cfg is not None:
+        kwargs["config"] = cfg  # not a config: left for config_from_kwargs to reject
+    return dataclasses.replace(spec, kwargs={k: _json_safe(v) for k, v in kwargs.items()})
 
 
 __all__ = ["BASE_HEIGHT_M", "StereoPathEnv", "UGV_FOOTPRINT_RADIUS_M"]

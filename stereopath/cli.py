@@ -13,6 +13,9 @@ def build_parser() -> argparse.ArgumentParser:
         description="StereoPath: a closed-loop PyBullet testbed for image-based, terrain-aware path planning "
         "(a UAV's stereo survey guides a UGV around hills, pits and boxes).",
     )
+    from stereopath import __version__
+
+    parser.add_argument("--version", action="version", version=f"stereopath {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     from stereopath import bench_cmd, episode_cmd, perceive_cmd
 
