@@ -13,11 +13,14 @@ rounds), 2.0 meaning two free cores. A probe round runs after every 5 timed call
 time also shows how fast the host runs even one core: about 32-36 ms when it is quiet, seen up to
 52 ms when it is not (then every figure is slower by about as much, whatever the capacity).
 
-``--compare-runtime`` runs the benchmark in fresh processes, alternating, with perception's
-process-level settings (perception/runtime.py) on and off, and prints them side by side: they are
-process-wide, so they cannot be compared inside one process.
+Perception's process-wide settings (perception/runtime.py) are off when it is called as a library
+(``PerceptionConfig``'s defaults) and on where a process opts in (``PROCESS_TUNING``: the agent of
+``stereopath episode`` / ``bench``). ``--compare-runtime`` runs the benchmark in fresh processes,
+alternating, for the library default, the opt-in settings and the thread limits alone, and prints
+them side by side: they are process-wide, so they cannot be compared inside one process. A plain
+run measures one ``--variant`` in this process (default: the opt-in settings, as episodes run).
 
-    python benchmarks/perception_speed.py [--repeats 30] [--seeds 3] [--json PATH]
+    python benchmarks/perception_speed.py [--variant opt_in] [--repeats 30] [--seeds 3] [--json PATH]
     python benchmarks/perception_speed.py --compare-runtime [--rounds 3] [--repeats 10]
 """
 
@@ -40,11 +43,16 @@ import gymnasium as gym
 import numpy as np
 
 import stereopath  # noqa: F401  (registers StereoPath-v0)
-from stereopath.perception import PerceptionConfig, perceive
+from stereopath.perception import PROCESS_TUNING, PerceptionConfig, perceive
 from stereopath.perception.stereo import arena_roi, sgbm_disparity
 
 # process-level settings compared by --compare-runtime: (retain_freed_memory, opencv_threads, blas_threads)
-VARIANTS = {"defaults": (True, 1, 1), "no_thread_limits": (True, None, None), "no_runtime_tuning": (False, None, None)}
+_LIBRARY = PerceptionConfig()
+VARIANTS = {
+    "library_default": (_LIBRARY.retain_freed_memory, _LIBRARY.opencv_threads, _LIBRARY.blas_threads),
+    "opt_in": (PROCESS_TUNING["retain_freed_memory"], PROCESS_TUNING["opencv_threads"], PROCESS_TUNING["blas_threads"]),
+    "thread_limits_only": (False, PROCESS_TUNING["opencv_threads"], PROCESS_TUNING["blas_threads"]),
+}
 
 
 class MachineProbe:
@@ -181,7 +189,7 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=30, help="timed calls per scene (after 3 warm-up calls)")
     ap.add_argument("--seeds", type=int, default=3, help="scenes (env seeds 0..N-1)")
     ap.add_argument("--json", type=str, default=None, help="also write the figures as one JSON object")
-    ap.add_argument("--variant", choices=sorted(VARIANTS), default="defaults",
+    ap.add_argument("--variant", choices=sorted(VARIANTS), default="opt_in",
                     help="process-level settings (see perception/runtime.py)")
     ap.add_argument("--compare-runtime", action="store_true",
                     help="compare the process-level settings side by side in fresh processes")

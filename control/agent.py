@@ -150,9 +150,10 @@ class Agent:
         return status
 
     def _perception_config(self) -> Any:
-        from stereopath.perception.config import PerceptionConfig
+        from stereopath.perception.config import PROCESS_TUNING, PerceptionConfig
 
-        return PerceptionConfig.from_ugv_info(self.ugv)
+        # the agent runs perception as its process's main job: it opts in to the process-wide speed settings
+        return PerceptionConfig.from_ugv_info(self.ugv, **PROCESS_TUNING)
 
     def _planner_options(self) -> dict[str, Any]:
         opts = dict(self.config.planner_options)

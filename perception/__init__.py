@@ -10,6 +10,7 @@ Canny / FAST / Hough features with the corner elimination; the start (ArUco mark
 """
 
 from stereopath.perception.config import (
+    PROCESS_TUNING,
     FeatureParams,
     GoalParams,
     ImageMapParams,
@@ -33,7 +34,8 @@ from stereopath.perception.scene import Reliability, SceneFeatures, SceneModel
 
 __all__ = (
     "FeatureParams", "GoalDetection", "GoalNotFoundError", "GoalParams", "GridSpec", "ImageMapParams",
-    "InsufficientDisparityError", "MapParams", "MarkerNotFoundError", "PerceptionConfig", "PerceptionError",
+    "InsufficientDisparityError", "MapParams", "MarkerNotFoundError", "PROCESS_TUNING", "PerceptionConfig",
+    "PerceptionError",
     "Reliability", "SceneFeatures", "SceneModel", "StartPose", "StereoParams", "UGVSpec", "detect_start",
     "find_start_or_reason", "perceive", "stereo_preset",
 )

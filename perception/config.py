@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
+from types import MappingProxyType
 from typing import Any
 
 _SGBM_MODES = ("sgbm", "sgbm_3way", "hh", "hh4")
@@ -254,6 +255,13 @@ class GoalParams:
         _num("max_radius_error", self.max_radius_error, 0.01, 10.0)
 
 
+#: the process-wide speed settings of perception/runtime.py, switched on: ``PerceptionConfig(**PROCESS_TUNING)``
+#: or ``PerceptionConfig.from_ugv_info(ugv, **PROCESS_TUNING)``. For processes that run perception as
+#: their main job (the episode runner's agent, the CLI, the benchmarks); a library call leaves them off.
+PROCESS_TUNING: Mapping[str, Any] = MappingProxyType(
+    {"retain_freed_memory": True, "opencv_threads": 1, "blas_threads": 1})
+
+
 @dataclass(frozen=True)
 class PerceptionConfig:
     """All of perception's options.
@@ -265,9 +273,11 @@ class PerceptionConfig:
     ``parallel``: the epipolar check, the untextured segments and the monocular stages run on a
     second thread beside SGBM and the sub-pixel step (the results are identical either way).
     ``retain_freed_memory``: on the first call, ask glibc to keep freed memory mapped for the next
-    call (process-wide). ``opencv_threads`` / ``blas_threads``: OpenCV's and numpy's BLAS thread
-    counts while ``perceive`` runs (restored after; None leaves them alone).
-    :mod:`stereopath.perception.runtime` says why and what they cost.
+    call (process-wide, for the rest of the process). ``opencv_threads`` / ``blas_threads``: OpenCV's
+    and the BLAS libraries' thread counts while ``perceive`` runs (restored after; None leaves them
+    alone). All three are off by default -- a library does not change its caller's process -- and
+    :data:`PROCESS_TUNING` (``PerceptionConfig(**PROCESS_TUNING)``) opts in to all three, as the
+    closed-loop agent does. :mod:`stereopath.perception.runtime` says why and what they cost.
     """
 
     arena_size_m: float | None = 10.0
@@ -282,9 +292,10 @@ class PerceptionConfig:
     max_epipolar_error_px: float = 0.5  # median |vertical offset| above which stereo is flagged
     max_residual_ratio: float = 0.6  # photometric residual / texture above which stereo is flagged
     parallel: bool = True  # run the epipolar check, the segments and the monocular stages on a second thread
-    retain_freed_memory: bool = True  # process-wide glibc mallopt on first use (perception/runtime.py)
-    opencv_threads: int | None = 1  # OpenCV's threads while perceive runs (None: OpenCV's own setting)
-    blas_threads: int | None = 1  # numpy's (Open)BLAS threads while perceive runs (None: left alone)
+    # process-wide settings, off by default (opt in with PROCESS_TUNING; perception/runtime.py)
+    retain_freed_memory: bool = False  # glibc mallopt on first use: freed memory stays mapped for the next call
+    opencv_threads: int | None = None  # OpenCV's threads while perceive runs (None: OpenCV's own setting)
+    blas_threads: int | None = None  # the BLAS libraries' threads while perceive runs (None: left alone)
 
     def __post_init__(self) -> None:
         if self.arena_size_m is not None:

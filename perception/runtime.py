@@ -1,7 +1,10 @@
 """Process-level settings that perception's speed depends on: the allocator, OpenCV's and BLAS's threads.
 
-Both are process-wide, so each is applied only when the config asks for it (on by default) and
-each says what it changes.
+All three are process-wide, so none is applied when perception is called as a library: each is
+off in ``PerceptionConfig``'s defaults and applied only when the caller opts in
+(:data:`~stereopath.perception.config.PROCESS_TUNING` switches all three on; the closed-loop agent,
+and so ``stereopath episode`` and ``stereopath bench``, opt in, as do the perception CLI and the
+speed benchmarks, which print both settings side by side). Each says what it changes.
 
 Keeping freed memory mapped (:func:`retain_freed_memory`): glibc's ``mallopt`` thresholds, set
 once per process.
@@ -21,9 +24,9 @@ benchmark) they had already risen and this setting changes little
 (``benchmarks/perception_speed.py --compare-runtime`` prints both settings side by side).
 
 The cost is that the process keeps its peak heap instead of giving memory back between calls
-(for perception, some tens of MB). The change is process-wide, so it is applied only when a
-caller asks for it (``PerceptionConfig.retain_freed_memory``, on by default) and only on glibc;
-elsewhere :func:`retain_freed_memory` does nothing and says so.
+(for perception, some tens of MB), and it cannot be undone for the rest of the process. So it is
+applied only when a caller asks for it (``PerceptionConfig.retain_freed_memory``, off by default)
+and only on glibc; elsewhere :func:`retain_freed_memory` does nothing and says so.
 
 OpenCV's threads (:func:`opencv_threads`): ``perceive`` runs its own two threads. OpenCV's pool
 (two threads on two cores by default) then adds a third and a fourth thread that compete with them
@@ -31,7 +34,8 @@ and wait actively between the many small parallel calls (filters, morphology, co
 conversions). In a process that ran only perception, alternating runs took 60-77 ms per call
 with one OpenCV thread against 68-87 ms with OpenCV's default (about 10 %, and less CPU time); in
 the benchmark's process the difference stayed within this machine's noise. So OpenCV is set to
-``PerceptionConfig.opencv_threads`` (1 by default) while ``perceive`` runs and restored afterwards;
+``PerceptionConfig.opencv_threads`` (opt-in: 1 in ``PROCESS_TUNING``, ``None`` = untouched by
+default) while ``perceive`` runs and restored afterwards;
 concurrent calls share one setting (the first sets it, the last restores it). OpenCV's results do
 not depend on its thread count (SGBM's 3-way mode included: checked for 1 to 8 threads, and
 ``tests/test_perception_exact.py`` compares whole scene models).
@@ -40,9 +44,10 @@ numpy's BLAS threads (:func:`blas_threads`): the same reasoning for OpenBLAS, wh
 spin after the small matrix products of the geometry (rays, plane fits, the marker's alignment).
 In a perception-only process, alternating runs took 85-92 ms with one BLAS thread against
 94-102 ms with OpenBLAS's default, with less CPU time; in the benchmark's process the difference
-stayed within the noise. It is set through OpenBLAS's own setter, found among the loaded libraries
-(numpy's wheels bundle OpenBLAS); without one, nothing is changed. One BLAS thread also makes the
-products independent of the machine's core count.
+stayed within the noise. It is set through ``threadpoolctl`` (every BLAS library loaded in the
+process when perception first asks: numpy's, scipy's and OpenCV's own OpenBLAS builds, or MKL, BLIS;
+each one's count saved and restored separately); without one, nothing is changed. One BLAS thread
+also makes the products independent of the machine's core count.
 """
 
 from __future__ import annotations
@@ -52,9 +57,11 @@ import platform
 import threading
 from collections.abc import Callable, Iterator
 from contextlib import AbstractContextManager, contextmanager, nullcontext
+from typing import Any
 
 import cv2
 import numpy as np
+from threadpoolctl import ThreadpoolController
 
 M_TRIM_THRESHOLD = -1  # glibc's mallopt parameter numbers (malloc.h)
 M_MMAP_THRESHOLD = -3
@@ -92,13 +99,19 @@ def _apply() -> tuple[bool, str]:
 
 class _ScopedCount:
     """A process-wide thread count, set while at least one block asks for it and restored when the
-    last such block ends (concurrent ``perceive`` calls share one setting)."""
+    last such block ends (concurrent ``perceive`` calls share one setting).
 
-    def __init__(self, get: Callable[[], int], set_: Callable[[int], None]) -> None:
+    ``get`` reads the count, ``set_`` sets it; ``save``/``restore`` (default: ``get``/``set_``) keep
+    and give back the state before the first block, for settings made of several counts."""
+
+    def __init__(self, get: Callable[[], int], set_: Callable[[int], None],
+                 save: Callable[[], Any] | None = None, restore: Callable[[Any], None] | None = None) -> None:
         self._get, self._set = get, set_
+        self._save = save or get
+        self._restore = restore or set_
         self._lock = threading.Lock()
         self._users = 0
-        self._saved = 0
+        self._saved: Any = None
 
     @contextmanager
     def limit(self, n: int | None) -> Iterator[None]:
@@ -107,8 +120,8 @@ class _ScopedCount:
             return
         with self._lock:
             if self._users == 0:
-                self._saved = self._get()
-                if self._saved != n:
+                self._saved = self._save()
+                if self._get() != n:
                     self._set(n)
             self._users += 1
         try:
@@ -116,8 +129,8 @@ class _ScopedCount:
         finally:
             with self._lock:
                 self._users -= 1
-                if self._users == 0 and self._get() != self._saved:
-                    self._set(self._saved)
+                if self._users == 0:
+                    self._restore(self._saved)
 
 
 _OPENCV = _ScopedCount(cv2.getNumThreads, cv2.setNumThreads)
@@ -128,35 +141,34 @@ def opencv_threads(n: int | None) -> AbstractContextManager[None]:
     return _OPENCV.limit(n)
 
 
-# OpenBLAS (numpy's BLAS in its PyPI wheels) under the names its builds export
-_OPENBLAS_SYMBOLS = (("scipy_openblas_get_num_threads64_", "scipy_openblas_set_num_threads64_"),
-                     ("scipy_openblas_get_num_threads", "scipy_openblas_set_num_threads"),
-                     ("openblas_get_num_threads64_", "openblas_set_num_threads64_"),
-                     ("openblas_get_num_threads", "openblas_set_num_threads"))
 _blas: _ScopedCount | None = None
 _blas_why = ""
 _blas_lock = threading.Lock()
 
 
-def _find_openblas() -> tuple[_ScopedCount | None, str]:
-    """numpy's OpenBLAS, looked up among the libraries mapped into this process (Linux)."""
-    try:
-        with open("/proc/self/maps") as f:
-            paths = sorted({line.split()[-1] for line in f if "openblas" in line.lower() and "/" in line})
-    except OSError as err:
-        return None, f"cannot list the loaded libraries: {err}"
-    for path in paths:
-        try:
-            lib = ctypes.CDLL(path)
-        except OSError:
-            continue
-        for get_name, set_name in _OPENBLAS_SYMBOLS:
-            if hasattr(lib, get_name) and hasattr(lib, set_name):
-                get_fn, set_fn = getattr(lib, get_name), getattr(lib, set_name)
-                get_fn.restype, get_fn.argtypes = ctypes.c_int, ()
-                set_fn.restype, set_fn.argtypes = None, (ctypes.c_int,)
-                return _ScopedCount(get_fn, set_fn), f"{set_name} in {path}"
-    return None, "no OpenBLAS with a thread-count setter is loaded: BLAS threads left alone"
+def _find_blas() -> tuple[_ScopedCount | None, str]:
+    """The BLAS libraries loaded in this process, through threadpoolctl (found once, at first use)."""
+    libs = ThreadpoolController().select(user_api="blas").lib_controllers
+    if not libs:
+        return None, "threadpoolctl found no BLAS library in this process: BLAS threads left alone"
+
+    def get() -> int:
+        return max(lib.get_num_threads() for lib in libs)
+
+    def set_(n: int) -> None:
+        for lib in libs:
+            lib.set_num_threads(n)
+
+    def save() -> list[int]:
+        return [lib.get_num_threads() for lib in libs]
+
+    def restore(counts: list[int]) -> None:
+        for lib, n in zip(libs, counts, strict=True):
+            if lib.get_num_threads() != n:
+                lib.set_num_threads(n)
+
+    names = ", ".join(f"{lib.internal_api} {lib.version} ({lib.filepath.rsplit('/', 1)[-1]})" for lib in libs)
+    return _ScopedCount(get, set_, save, restore), f"threadpoolctl: {names}"
 
 
 def _blas_controller() -> _ScopedCount | None:
@@ -164,7 +176,7 @@ def _blas_controller() -> _ScopedCount | None:
     with _blas_lock:
         if not _blas_why:
             np.zeros(1) @ np.zeros(1)  # numpy maps its BLAS on import; this makes sure it is loaded
-            _blas, _blas_why = _find_openblas()
+            _blas, _blas_why = _find_blas()
         return _blas
 
 

@@ -92,14 +92,14 @@ def draw_overlay(left_rgb: np.ndarray, scene: Any) -> np.ndarray:
 
 
 def run(args: argparse.Namespace) -> int:
-    from stereopath.perception import PerceptionConfig, UGVSpec, perceive, stereo_preset
+    from stereopath.perception import PROCESS_TUNING, PerceptionConfig, UGVSpec, perceive, stereo_preset
 
     try:
         left = _read_rgb(args.left)
         right = _read_rgb(args.right)
         calib = json.loads(Path(args.calib).read_text())
         cfg = PerceptionConfig(arena_size_m=args.arena_size, stereo=stereo_preset(args.stereo_preset),
-                               ugv=UGVSpec(marker_id=int(args.marker_id)))
+                               ugv=UGVSpec(marker_id=int(args.marker_id)), **PROCESS_TUNING)
         scene = perceive(left, right, calib, cfg)
     except (ValueError, OSError, json.JSONDecodeError) as err:
         print(f"stereopath perceive: error: {err}", file=sys.stderr)

@@ -3,10 +3,11 @@
 Statistics, per (difficulty, settings, planner, map) group, each with a 95% interval:
 
 - rates (success; pit / hill / box collision = fraction of episodes with at least one): the Wilson
-  score interval;
+  score interval (``scipy.stats.binomtest(...).proportion_ci(method="wilson")``);
 - means (time to goal, path length over optimal, planning and perception compute time, BARN score):
-  the percentile bootstrap of the mean, 2000 resamples from a fixed seed (so the same rows give the
-  same summary). With one value the interval is that value.
+  the percentile bootstrap of the mean (``scipy.stats.bootstrap``, ``method="percentile"``), 2000
+  resamples from a fixed seed (so the same rows give the same summary). With one value, or all
+  values equal, the interval is that value (there is nothing to resample).
 
 Denominators: the success rate counts every episode, a failed (error) row as a failure; the
 collision rates, compute times and BARN score count the episodes that ran (no error); time to goal
@@ -23,10 +24,11 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from scipy import stats
 
 from stereopath.bench import CSV_NAME, Job, read_rows, save_scene, scene_file, settings_slug
 
-Z95 = 1.959963984540054
+LEVEL = 0.95  # confidence level of every interval
 N_BOOTSTRAP = 2000
 BOOTSTRAP_SEED = 0
 SWEEP_SPEC = "sweep.json"
@@ -62,20 +64,17 @@ class Stat:
         return f"{self.value:.{digits}f} [{self.lo:.{digits}f}, {self.hi:.{digits}f}]"
 
 
-def wilson_interval(k: int, n: int, z: float = Z95) -> Stat:
-    """The rate k/n with its Wilson score interval (n = 0 gives NaN)."""
+def wilson_interval(k: int, n: int, level: float = LEVEL) -> Stat:
+    """The rate k/n with its Wilson score interval, by scipy (n = 0 gives NaN)."""
     if n <= 0:
         return Stat(math.nan, math.nan, math.nan, 0)
-    p = k / n
-    denom = 1.0 + z * z / n
-    centre = (p + z * z / (2 * n)) / denom
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
-    return Stat(p, max(0.0, centre - half), min(1.0, centre + half), n)
+    ci = stats.binomtest(int(k), int(n)).proportion_ci(confidence_level=level, method="wilson")
+    return Stat(k / n, float(ci.low), float(ci.high), n)
 
 
 def bootstrap_mean(values: Iterable[float], n_boot: int = N_BOOTSTRAP, seed: int = BOOTSTRAP_SEED,
-                   level: float = 0.95) -> Stat:
-    """The mean of the finite values with a percentile-bootstrap interval (deterministic: fixed seed)."""
+                   level: float = LEVEL) -> Stat:
+    """The mean of the finite values with scipy's percentile-bootstrap interval (deterministic: fixed seed)."""
     v = np.asarray([x for x in values if x is not None and math.isfinite(x)], dtype=float)
     n = len(v)
     if n == 0:
@@ -83,10 +82,9 @@ def bootstrap_mean(values: Iterable[float], n_boot: int = N_BOOTSTRAP, seed: int
     mean = float(v.mean())
     if n == 1 or np.all(v == v[0]):
         return Stat(mean, mean, mean, n)
-    rng = np.random.default_rng(seed)
-    means = v[rng.integers(0, n, size=(n_boot, n))].mean(axis=1)
-    lo, hi = np.quantile(means, [(1 - level) / 2, 1 - (1 - level) / 2])
-    return Stat(mean, float(lo), float(hi), n)
+    res = stats.bootstrap((v,), np.mean, n_resamples=n_boot, confidence_level=level, method="percentile",
+                          rng=np.random.default_rng(seed))
+    return Stat(mean, float(res.confidence_interval.low), float(res.confidence_interval.high), n)
 
 
 # --- rows ---------------------------------------------------------------------------------------------

@@ -282,6 +282,35 @@ def test_a_reset_renders_the_same_survey_whatever_the_env_did_before() -> None:
         fresh.close()
 
 
+# --- library hygiene: perception's process-wide settings are opt-in ------------------------------------------
+def test_perception_as_a_library_leaves_the_process_alone_and_opt_in_applies(tmp_path: Path) -> None:
+    out = _python("""
+        import cv2, gymnasium as gym, stereopath
+        from threadpoolctl import threadpool_info
+        from stereopath.perception import PROCESS_TUNING, PerceptionConfig, perceive, runtime
+
+        env = gym.make("StereoPath-v0")
+        obs, info = env.reset(seed=0)
+        env.close()
+        cv2.setNumThreads(2)
+        blas = lambda: [lib["num_threads"] for lib in threadpool_info() if lib["user_api"] == "blas"]
+        before = blas()
+        cfg = PerceptionConfig.from_ugv_info(info["ugv"])
+        assert (cfg.retain_freed_memory, cfg.opencv_threads, cfg.blas_threads) == (False, None, None)
+        scene = perceive(obs["left"], obs["right"], info["calibration"], cfg)
+        print("library", scene.start is not None, runtime._state == {}, runtime._blas_why == "",
+              cv2.getNumThreads() == 2, blas() == before)
+        tuned = PerceptionConfig.from_ugv_info(info["ugv"], **PROCESS_TUNING)
+        with runtime.blas_threads(1), runtime.opencv_threads(1):
+            inside = (cv2.getNumThreads(), set(blas()))
+        scene = perceive(obs["left"], obs["right"], info["calibration"], tuned)
+        print("opt-in", scene.start is not None, "applied" in runtime._state, inside == (1, {1}),
+              cv2.getNumThreads() == 2, blas() == before, runtime.blas_threads_info().startswith("threadpoolctl"))
+    """, tmp_path)
+    assert "library True True True True True" in out
+    assert "opt-in True True True True True True" in out
+
+
 # --- the installed package ------------------------------------------------------------------------------
 @pytest.mark.smoke
 def test_version_is_the_distributions() -> None:
