@@ -3,7 +3,13 @@
 Targets (issue "StereoPath-v0"): reset at defaults under 0.6 s (terrain plus the stereo pair); real-time
 factor without tracking images at least 30x, with tracking at the default 2 Hz at least 8x.
 
-    python benchmarks/env_speed.py [--resets 10] [--seconds 20] [--json PATH]
+Vector env: steps per second of a 4-env ``gymnasium.vector.AsyncVectorEnv`` (one worker process per
+env, observations through shared memory; ``--vector-mode sync`` for ``SyncVectorEnv``), random
+actions, default tracking at 2 Hz, side by side with the survey pair in every step's observation (the
+default) and without it (``survey_in_observation=False``: the pair comes once, in reset's info).
+One vector step = 4 env steps; the figure counts env steps per second of wall time (resets excluded).
+
+    python benchmarks/env_speed.py [--resets 10] [--seconds 20] [--vector-steps 100] [--json PATH]
 """
 
 from __future__ import annotations
@@ -50,12 +56,45 @@ def real_time_factor(tracking_hz: float, sim_seconds: float) -> float:
     return (done_steps / env.unwrapped.config.control_hz) / wall
 
 
+def vector_steps_per_s(survey: bool, n_envs: int, vector_steps: int, mode: str) -> float:
+    """Env steps per second of an ``n_envs`` vector env (``mode`` "async" or "sync"), resets excluded."""
+    vec = gym.make_vec("StereoPath-v0", num_envs=n_envs, vectorization_mode=mode, survey_in_observation=survey)
+    try:
+        vec.reset(seed=0)
+        rng = np.random.default_rng(0)
+        lo, hi = np.array([-0.3, -1.0]), np.array([0.3, 1.0])
+        wall = 0.0
+        for _ in range(vector_steps):
+            actions = rng.uniform(lo, hi, (n_envs, 2)).astype(np.float32)
+            t0 = time.perf_counter()
+            vec.step(actions)  # an episode's end resets that env on its next step (counted; rare here)
+            wall += time.perf_counter() - t0
+    finally:
+        vec.close()
+    return n_envs * vector_steps / wall
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--resets", type=int, default=10)
     ap.add_argument("--seconds", type=float, default=20.0, help="simulated seconds per RTF measurement")
+    ap.add_argument("--vector-steps", type=int, default=100, help="vector steps per vector-env measurement")
+    ap.add_argument("--vector-envs", type=int, default=4)
+    ap.add_argument("--vector-mode", choices=("async", "sync"), default="async")
+    ap.add_argument("--only-vector", action="store_true", help="skip the single-env figures")
     ap.add_argument("--json", type=str, default=None)
     args = ap.parse_args()
+    # alternating order, twice each: the machine's load drifts over a measurement
+    vec: dict[bool, list[float]] = {True: [], False: []}
+    for survey in (True, False, False, True):
+        vec[survey].append(vector_steps_per_s(survey, args.vector_envs, args.vector_steps, args.vector_mode))
+    kind = f"{args.vector_envs} envs, {'AsyncVectorEnv' if args.vector_mode == 'async' else 'SyncVectorEnv'}"
+    print(f"vector env ({kind}), env steps/s in two alternating runs each:")
+    print(f"  survey pair in every observation (default): {' '.join(f'{v:7.1f}' for v in vec[True])}")
+    print(f"  survey_in_observation=False:                {' '.join(f'{v:7.1f}' for v in vec[False])}")
+    print(f"  ratio without / with: {statistics.median(vec[False]) / statistics.median(vec[True]):.2f}x")
+    if args.only_vector:
+        return
     resets = time_resets(args.resets)
     rtf_none = real_time_factor(0.0, args.seconds)
     rtf_track = real_time_factor(2.0, args.seconds)
@@ -71,7 +110,10 @@ def main() -> None:
     if args.json:
         with open(args.json, "w") as f:
             json.dump({"reset_median_s": statistics.median(resets), "reset_max_s": max(resets),
-                       "rtf_no_tracking": rtf_none, "rtf_tracking_2hz": rtf_track}, f, indent=2)
+                       "rtf_no_tracking": rtf_none, "rtf_tracking_2hz": rtf_track,
+                       "vector": {"mode": args.vector_mode, "envs": args.vector_envs,
+                                  "steps_per_s_with_survey": vec[True], "steps_per_s_without_survey": vec[False]}},
+                      f, indent=2)
 
 
 if __name__ == "__main__":

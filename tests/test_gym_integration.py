@@ -192,6 +192,14 @@ def test_survey_pair_moves_to_reset_info_and_the_rest_is_unchanged() -> None:
         lean.close()
 
 
+def test_vector_env_example_runs_and_resets_on_its_own() -> None:
+    import runpy
+
+    example = runpy.run_path(str(Path(__file__).resolve().parents[1] / "docs" / "examples" / "vector_env.py"))
+    out = example["run"](num_envs=2, steps=4, mode="async", max_episode_steps=2, **SMALL)
+    assert out == {"survey_left": (2, 320, 320, 3), "tracking": (2, 128, 128, 3), "episodes_ended": 2}
+
+
 def test_check_env_passes_without_the_survey_pair() -> None:
     env = gym.make("StereoPath-v0", survey_in_observation=False, **SMALL).unwrapped
     try:
