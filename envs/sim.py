@@ -77,8 +77,12 @@ class Sim:
                 self.client = bullet_client.BulletClient(connection_mode=pybullet.DIRECT)
             else:
                 w, h = gui_size_px
-                self.client = bullet_client.BulletClient(connection_mode=pybullet.GUI,
-                                                         options=f"--width={int(w)} --height={int(h)}")
+                try:
+                    self.client = bullet_client.BulletClient(connection_mode=pybullet.GUI,
+                                                             options=f"--width={int(w)} --height={int(h)}")
+                except pybullet.error as err:
+                    raise RuntimeError(f"could not open PyBullet's GUI ({err}); PyBullet allows one GUI client "
+                                       "per process: close the other human-mode env first") from err
                 self.client.configureDebugVisualizer(pybullet.COV_ENABLE_GUI, 0)
         self.physics_hz = physics_hz
         self._tmp = Path(tempfile.mkdtemp(prefix="stereopath_"))
@@ -91,6 +95,13 @@ class Sim:
 
     # --- world building ------------------------------------------------------------------------
     def reset_world(self) -> None:
+        """An empty world. A DIRECT sim gets a fresh physics client (a few ms): PyBullet's renderer keeps
+        textures by file name across ``resetSimulation``, which a fresh client forgets (see load_terrain)."""
+        if not self.gui and self._n_textures:
+            with _c_stdout_discarded():
+                fresh = bullet_client.BulletClient(connection_mode=pybullet.DIRECT)
+            self.client.disconnect()
+            self.client = fresh
         c = self.client
         c.resetSimulation()
         c.setGravity(0, 0, -9.81)
@@ -123,13 +134,14 @@ class Sim:
         size_x, size_y = (cols - 1) * cell, (rows - 1) * cell
         center = (terrain.origin_m[0] + size_x / 2, terrain.origin_m[1] + size_y / 2, zmid)
         body = c.createMultiBody(0, shape, basePosition=center)
-        # a new file name per terrain: PyBullet caches textures by file name across resetSimulation, so a
-        # reused name rendered the previous scene's texture (the survey then depended on the env's history)
+        # PyBullet's renderer keeps a texture's pixels under its file name for the life of the client,
+        # resetSimulation included: a reused name rendered the previous scene's ground (the survey then
+        # depended on the env's history). reset_world gives a DIRECT sim a new client, so one name serves;
+        # the GUI keeps its client (its window) and takes a new name per terrain instead.
         self._n_textures += 1
-        tex_path = self._tmp / f"ground_{self._n_textures}.png"
-        for old in self._tmp.glob("ground_*.png"):
-            if old != tex_path:
-                old.unlink()
+        tex_path = self._tmp / (f"ground_{self._n_textures}.png" if self.gui else "ground.png")
+        for stale in self._tmp.glob("ground*.png"):
+            stale.unlink()
         # the heightfield maps the texture rotated by 180 deg (row 0 south, column 0 east); rotate it so
         # that texture row 0 lies north (+y, the image top) and column 0 west, as the drone sees it
         cv2.imwrite(str(tex_path), cv2.cvtColor(np.ascontiguousarray(terrain.texture_rgb[::-1, ::-1]),

@@ -12,7 +12,6 @@ from typing import Any
 import cv2
 import gymnasium as gym
 import numpy as np
-import pybullet
 from gymnasium import spaces
 from gymnasium.envs.registration import EnvSpec
 
@@ -91,7 +90,9 @@ class StereoPathEnv(gym.Env):
     needs a display (on Linux ``DISPLAY`` or ``WAYLAND_DISPLAY``; without one the constructor raises
     ``RuntimeError`` saying so) and PyBullet allows one GUI per process. ``metadata["render_fps"]`` is
     per instance and equals ``control_hz`` (one frame per step), so ``RecordVideo`` (``pip install
-    "stereopath[video]"``: moviepy) writes real-time videos.
+    "stereopath[video]"``: moviepy) writes real-time videos. An instance's ``metadata["render_modes"]``
+    lists the modes this process can open: ``"human"`` only where there is a display (the class lists
+    both, so ``gym.make`` accepts ``"human"`` and the constructor says what is missing).
 
     **Spec and pickling**: ``env.spec`` keeps its ``gym.make`` keywords in JSON form (arrays such as
     ``heightmap`` as nested lists, a ``config=`` object as its fields), so ``env.spec.to_json()`` works
@@ -115,7 +116,9 @@ class StereoPathEnv(gym.Env):
             raise ValueError(f"render_mode={render_mode!r} must be None or one of {self.metadata['render_modes']}")
         self.render_mode = render_mode
         cfg = self.config
-        self.metadata = {**type(self).metadata, "render_fps": cfg.control_hz}
+        # per instance: one frame per control step, and the modes this process can open ("human" needs a display)
+        modes = [m for m in type(self).metadata["render_modes"] if m != "human" or _display_available()]
+        self.metadata = {**type(self).metadata, "render_modes": modes, "render_fps": cfg.control_hz}
         self._sim: Sim | None = None  # set last, once nothing else can fail (close() stays safe)
         gui_size = None
         if render_mode == "human":
@@ -150,13 +153,7 @@ class StereoPathEnv(gym.Env):
         # the drone's own marker tracker (places the tracking window; never sees the true pose)
         self._aruco = cv2.aruco.ArucoDetector(cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_4X4_50),
                                               cv2.aruco.DetectorParameters())
-        try:
-            self._sim = Sim(cfg.physics_hz, gui_size_px=gui_size)
-        except pybullet.error as err:
-            if gui_size is None:
-                raise
-            raise RuntimeError(f"render_mode='human' could not open PyBullet's GUI ({err}); PyBullet allows "
-                               "one GUI client per process: close the other human-mode env first") from err
+        self._sim = Sim(cfg.physics_hz, gui_size_px=gui_size)
 
     # --- Gymnasium API ---------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[dict, dict]:
@@ -471,9 +468,14 @@ class StereoPathEnv(gym.Env):
         return obs
 
 
+def _display_available() -> bool:
+    """False on Linux without X11/Wayland (where PyBullet's GUI cannot open); other systems: assumed True."""
+    return not sys.platform.startswith("linux") or bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
 def _require_display() -> None:
     """PyBullet's GUI needs a display: on Linux (X11/Wayland) say so clearly instead of crashing in C."""
-    if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+    if not _display_available():
         raise RuntimeError("render_mode='human' opens PyBullet's GUI window and needs a display, but neither "
                            "DISPLAY nor WAYLAND_DISPLAY is set; on a headless machine use render_mode='rgb_array' "
                            "(or run under xvfb-run)")

@@ -109,6 +109,12 @@ def test_human_mode_without_a_display_raises_a_clear_error(monkeypatch: pytest.M
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
     with pytest.raises(RuntimeError, match=r"render_mode='human'.*needs a display.*DISPLAY"):
         gym.make("StereoPath-v0", render_mode="human", **SMALL)
+    env = gym.make("StereoPath-v0", **SMALL)
+    try:  # an instance lists the modes this process can open (check_env tries each one)
+        assert env.metadata["render_modes"] == ["rgb_array"]
+        assert type(env.unwrapped).metadata["render_modes"] == ["human", "rgb_array"]
+    finally:
+        env.close()
 
 
 @pytest.mark.skipif(shutil.which("xvfb-run") is None, reason="xvfb-run (a virtual X display) is not installed")
@@ -121,7 +127,8 @@ def test_human_mode_opens_pybullets_gui_on_a_display(tmp_path: Path) -> None:
         env.reset(seed=0)
         env.step(np.array([0.5, 0.0], np.float32))
         info = env.unwrapped.sim.client.getConnectionInfo()
-        print("RESULT", info["connectionMethod"] == pybullet.GUI, env.render() is None)
+        print("RESULT", info["connectionMethod"] == pybullet.GUI, env.render() is None,
+              env.metadata["render_modes"] == ["human", "rgb_array"])
         try:
             gym.make("StereoPath-v0", render_mode="human", **dict(image_width_px=320, image_height_px=320,
                                                                    tracking_roi_px=128))
@@ -133,7 +140,7 @@ def test_human_mode_opens_pybullets_gui_on_a_display(tmp_path: Path) -> None:
     out = subprocess.run(["xvfb-run", "-a", sys.executable, "-c", code], cwd=tmp_path, capture_output=True,
                          text=True, timeout=180, env=env)
     assert out.returncode == 0, out.stderr[-3000:]
-    assert "RESULT True True" in out.stdout
+    assert "RESULT True True True" in out.stdout
     assert "SECOND True" in out.stdout
 
 
