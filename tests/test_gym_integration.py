@@ -144,6 +144,7 @@ def test_human_mode_opens_pybullets_gui_on_a_display(tmp_path: Path) -> None:
     assert "SECOND True" in out.stdout
 
 
+@pytest.mark.smoke
 def test_record_video_writes_a_video_at_the_control_rate(tmp_path: Path) -> None:
     pytest.importorskip("moviepy", reason="RecordVideo needs the 'video' extra (moviepy)")
     import imageio.v2 as imageio
