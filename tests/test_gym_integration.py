@@ -151,14 +151,15 @@ def test_record_video_writes_a_video_at_the_control_rate(tmp_path: Path) -> None
 
     env = gym.make("StereoPath-v0", render_mode="rgb_array", control_hz=10, render_width_px=160,
                    render_height_px=160, **SMALL)
-    env = gym.wrappers.RecordVideo(env, str(tmp_path), episode_trigger=lambda ep: True, disable_logger=True)
+    folder = tmp_path / "videos"
+    env = gym.wrappers.RecordVideo(env, str(folder), episode_trigger=lambda ep: True, disable_logger=True)
     env.reset(seed=0)
     for _ in range(9):
         env.step(np.array([0.5, 0.0], np.float32))
     assert len(env.recorded_frames) == 10  # the reset frame and one per step
     assert env.recorded_frames[0].shape == (160, 160, 3)
     env.close()
-    videos = sorted(tmp_path.glob("*.mp4"))
+    videos = sorted(folder.glob("*.mp4"))
     assert len(videos) == 1
     reader = imageio.get_reader(videos[0], format="FFMPEG")  # imageio-ffmpeg: a core dependency
     try:
