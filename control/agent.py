@@ -114,8 +114,10 @@ class Agent:
         status = AgentStatus(ok=False)
         self.status = status
         t0 = time.perf_counter()
+        # the survey pair is in the observation, or (survey_in_observation=False) in reset's info
+        survey = obs if "left" in obs else info["survey"]
         try:
-            scene = perceive(obs["left"], obs["right"], self._calibration, self._perception_config())
+            scene = perceive(survey["left"], survey["right"], self._calibration, self._perception_config())
         except PerceptionError as err:
             status.perception_s = time.perf_counter() - t0
             status.reason = f"perception_failed: {err}"
@@ -164,9 +166,10 @@ class Agent:
         return status
 
     def _perception_config(self) -> Any:
-        from stereopath.perception.config import PerceptionConfig
+        from stereopath.perception.config import PROCESS_TUNING, PerceptionConfig
 
-        return PerceptionConfig.from_ugv_info(self.ugv)
+        # the agent runs perception as its process's main job: it opts in to the process-wide speed settings
+        return PerceptionConfig.from_ugv_info(self.ugv, **PROCESS_TUNING)
 
     def _planner_options(self) -> dict[str, Any]:
         """The planner's options; ``seed`` added when its constructor takes one (and no rng is given)."""

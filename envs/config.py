@@ -201,7 +201,15 @@ class StereoPathConfig:
     reward_time_penalty_per_s: float = 0.1
     reward_success_bonus: float = 10.0
 
+    # --- observation and rendering (Gymnasium integration) -------------------------------------------
+    # False: the survey pair leaves every step's observation and is handed out once, in reset's
+    # info["survey"] = {"left", "right"} (RL, vector envs: ~3.8 MB less per env and step at 800x800)
+    survey_in_observation: bool = True
+    render_width_px: int = 400  # size of render()'s top view and of the human-mode window
+    render_height_px: int = 400
+
     def __post_init__(self) -> None:
+        self._normalise_json_forms()  # the JSON forms EnvSpec.to_json writes (lists) -> arrays
         for name, rule in FIELD_RULES.items():  # in dependency order: a bound's fields come first
             _validate_field(self, name, rule)
         if self.heightmap is not None:
@@ -270,6 +278,38 @@ class StereoPathConfig:
             tex = np.array(tex, copy=True)
             tex.setflags(write=False)
             object.__setattr__(self, "heightmap_texture", tex)
+
+    def _normalise_json_forms(self) -> None:
+        """Accept the JSON forms of the array and pair fields (lists), as ``EnvSpec.to_json`` writes them.
+
+        ``heightmap`` / ``heightmap_texture`` given as nested lists become float64 / uint8 arrays and
+        (min, max) pairs given as lists become tuples, so a spec read back with ``EnvSpec.from_json``
+        builds the same config. Nothing else is converted: out-of-range values are still rejected below.
+        """
+        if isinstance(self.heightmap, (list, tuple)):
+            object.__setattr__(self, "heightmap", np.asarray(self.heightmap, dtype=np.float64))
+        if isinstance(self.heightmap_texture, (list, tuple)):
+            tex = np.asarray(self.heightmap_texture)
+            if tex.size and (not np.issubdtype(tex.dtype, np.integer) or tex.min() < 0 or tex.max() > 255):
+                raise ValueError("heightmap_texture given as a list must hold integers in [0, 255]")
+            object.__setattr__(self, "heightmap_texture", tex.astype(np.uint8))
+
+    def to_kwargs(self) -> dict[str, Any]:
+        """This config as JSON-safe ``gym.make`` keywords (arrays as nested lists, pairs as lists).
+
+        ``StereoPathConfig(**cfg.to_kwargs()) == cfg`` (arrays compare equal element-wise).
+        """
+        out: dict[str, Any] = {}
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, np.ndarray):
+                v = v.tolist()
+            elif isinstance(v, tuple):
+                v = [x.item() if isinstance(x, np.generic) else x for x in v]
+            elif isinstance(v, np.generic):
+                v = v.item()
+            out[f.name] = v
+        return out
 
     # --- derived quantities (documented capability and margins) ------------------------------------
     @property
@@ -357,6 +397,9 @@ FIELD_RULES: dict[str, FieldRule] = {
     "reward_collision_penalty": FieldRule("float", 0.0, 1e4),
     "reward_time_penalty_per_s": FieldRule("float", 0.0, 1e4),
     "reward_success_bonus": FieldRule("float", 0.0, 1e4),
+    "survey_in_observation": FieldRule("bool"),
+    "render_width_px": FieldRule("int", 64, 2048),
+    "render_height_px": FieldRule("int", 64, 2048),
 }
 
 

@@ -65,17 +65,31 @@ def _c_stdout_discarded() -> Iterator[None]:
         os.close(saved)
 
 
-def _connect() -> bullet_client.BulletClient:
-    """A new DIRECT (headless) PyBullet client, its connect banner kept off stdout."""
+def _connect(gui_size_px: tuple[int, int] | None = None) -> bullet_client.BulletClient:
+    """A new DIRECT (headless) PyBullet client, its connect banner kept off stdout; with
+    ``gui_size_px=(width, height)`` PyBullet's GUI window of that size instead."""
     with _c_stdout_discarded():
-        return bullet_client.BulletClient(connection_mode=pybullet.DIRECT)
+        if gui_size_px is None:
+            return bullet_client.BulletClient(connection_mode=pybullet.DIRECT)
+        w, h = gui_size_px
+        try:
+            client = bullet_client.BulletClient(connection_mode=pybullet.GUI,
+                                                options=f"--width={int(w)} --height={int(h)}")
+        except pybullet.error as err:
+            raise RuntimeError(f"could not open PyBullet's GUI ({err}); PyBullet allows one GUI client "
+                               "per process: close the other human-mode env first") from err
+        client.configureDebugVisualizer(pybullet.COV_ENABLE_GUI, 0)
+        return client
 
 
 class Sim:
     """One physics world, one client at a time (a new one per episode). ``close()`` is idempotent."""
 
-    def __init__(self, physics_hz: int) -> None:
-        self.client = _connect()
+    def __init__(self, physics_hz: int, gui_size_px: tuple[int, int] | None = None) -> None:
+        """``gui_size_px=(width, height)`` opens PyBullet's GUI window of that size instead of the
+        headless DIRECT client (PyBullet allows one GUI client per process)."""
+        self.gui = gui_size_px is not None
+        self.client = _connect(gui_size_px)
         self._built = False  # a world was built on this client (the next reset_world reconnects)
         self.physics_hz = physics_hz
         self._bodies: dict[str, int] = {}
@@ -93,10 +107,12 @@ class Sim:
         the first episode's pixels again (``reset(seed)`` depended on the history), and a new name per
         episode grew the cache by ~0.4 MB per reset. A fresh client per episode (~10 ms) starts with
         an empty cache and frees the previous one: nothing of an episode survives into the next.
+        The GUI keeps its client (its window); its textures never share a name (each is written in
+        a directory of its own, see ``_load_texture``), so it renders the right scene but its cache grows.
         """
         if self._closed:
             raise RuntimeError("the simulation is closed")
-        if self._built:
+        if self._built and not self.gui:
             self.client.disconnect()
             self.client = _connect()
         self._built = True

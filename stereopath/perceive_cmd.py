@@ -146,7 +146,8 @@ def run(args: argparse.Namespace) -> int:
         left, right, calib = loaded.for_images(left, right)
         cfg = perception.PerceptionConfig(arena_size_m=args.arena_size,
                                           stereo=perception.stereo_preset(args.stereo_preset),
-                                          ugv=perception.UGVSpec(marker_id=int(args.marker_id)))
+                                          ugv=perception.UGVSpec(marker_id=int(args.marker_id)),
+                                          **perception.PROCESS_TUNING)
     except (ValueError, OSError) as err:  # json.JSONDecodeError is a ValueError
         raise UsageError(str(err)) from None
     out = prepare_out_dir(args.out, files=OUTPUT_FILES)
