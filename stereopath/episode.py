@@ -77,7 +77,8 @@ def run_episode(seed: int, planner: str = "image_based", map_kind: str = "stereo
         agent = Agent(AgentConfig(planner=planner, map_kind="depth-aware" if map_kind == "stereo" else "depth-blind",
                                   seed=seed, controller=controller), ugv)
         status = agent.reset(obs, info)
-        rec = EpisodeRecord(left=(obs if "left" in obs else info["survey"])["left"], calibration=info["calibration"], agent=agent)
+        survey = obs if "left" in obs else info["survey"]  # survey_in_observation=False: in reset's info
+        rec = EpisodeRecord(left=survey["left"], calibration=info["calibration"], agent=agent)
         score = info["score"]
         reason = None if status.ok else status.reason
         steps = 0
