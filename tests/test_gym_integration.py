@@ -74,8 +74,8 @@ def test_import_stereopath_loads_neither_pybullet_nor_opencv(tmp_path: Path) -> 
 @pytest.mark.smoke
 @pytest.mark.parametrize(("field", "value", "match"), [
     ("survey_in_observation", 1, r"survey_in_observation=1 must be True or False"),
-    ("render_width_px", 32, r"render_width_px=32 is out of range; allowed \[64, 2048\]"),
-    ("render_height_px", 4096, r"render_height_px=4096 is out of range; allowed \[64, 2048\]"),
+    ("render_width_px", 32, r"render_width_px=32 is out of range; allowed an integer in \[64, 2048\]"),
+    ("render_height_px", 4096, r"render_height_px=4096 is out of range; allowed an integer in \[64, 2048\]"),
     ("render_width_px", 200.0, r"render_width_px=200.0 must be an integer in \[64, 2048\]"),
 ])
 def test_new_fields_are_validated_with_name_and_range(field: str, value: object, match: str) -> None:
@@ -269,7 +269,7 @@ def test_pickle_gives_the_env_as_constructed_with_its_generator() -> None:
                 u = clone.unwrapped
                 assert u.config == env.unwrapped.config and u.metadata["render_fps"] == 10
                 assert clone.spec.to_json() == env.spec.to_json()
-                with pytest.raises(RuntimeError, match="reset"):
+                with pytest.raises(gym.error.ResetNeeded, match="reset"):
                     u.step(ZERO)  # the episode in progress is not carried over (see the class doc)
             # the same generator state: the next unseeded reset builds the same scene
             o_env, _ = env.reset()
