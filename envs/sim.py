@@ -194,14 +194,7 @@ class Sim:
 
     def _marker_texture(self, marker_id: int) -> np.ndarray:
         if self._marker_rgb is None or self._marker_id != marker_id:
-            px_per_cell = 16
-            side = 6 * px_per_cell  # 4x4 bits + 1-cell black border on each side
-            dictionary = cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_4X4_50)
-            marker = cv2.aruco.generateImageMarker(dictionary, marker_id, side)
-            quad = int(round(side * MARKER_QUAD_M / MARKER_SIDE_M))
-            img = np.full((quad, quad), 255, np.uint8)
-            o = (quad - side) // 2
-            img[o:o + side, o:o + side] = marker
+            img = marker_quad_image(marker_id)
             # the quad's v axis runs along the UGV's +y and texture row 0 is sampled at v = 1, so the
             # marker reads upright from above when the UGV's yaw is 0
             self._marker_rgb, self._marker_id = np.repeat(img[:, :, None], 3, axis=2), marker_id
@@ -291,6 +284,19 @@ class Sim:
             self.client.disconnect()
         except pybullet.error:
             pass
+
+
+def marker_quad_image(marker_id: int, px_per_cell: int = 16) -> np.ndarray:
+    """The UGV's top quad as a grey image: the ArUco DICT_4X4_50 marker (``MARKER_SIDE_M``) centred on
+    white (``MARKER_QUAD_M``), ``px_per_cell`` pixels per marker cell (4x4 bits + a 1-cell border)."""
+    side = 6 * px_per_cell
+    dictionary = cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_4X4_50)
+    marker = cv2.aruco.generateImageMarker(dictionary, marker_id, side)
+    quad = int(round(side * MARKER_QUAD_M / MARKER_SIDE_M))
+    img = np.full((quad, quad), 255, np.uint8)
+    o = (quad - side) // 2
+    img[o:o + side, o:o + side] = marker
+    return img
 
 
 def wheel_targets(v_mps: float, omega_radps: float) -> tuple[float, float]:

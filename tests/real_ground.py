@@ -34,6 +34,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from stereopath.envs.sim import MARKER_QUAD_M, MARKER_SIDE_M, marker_quad_image  # the sim's marker
 from stereopath.perception.calibration import PixelWorldTransform, StereoCalibration
 
 FOV_DEG = 60.0
@@ -42,8 +43,7 @@ FX = (IMAGE_PX / 2.0) / math.tan(math.radians(FOV_DEG) / 2.0)  # 692.8 px
 ALTITUDE_M = 12.0
 GOAL_RGB = (255, 215, 0)
 GOAL_RADIUS_M = 0.35
-MARKER_SIDE_M = 0.27
-MARKER_QUAD_M = 0.32
+
 MARKER_HEIGHT_M = 0.1625
 CHASSIS_M = (0.40, 0.32)
 _ROOT = Path(__file__).resolve().parents[1]
@@ -191,15 +191,7 @@ def goal_trial(rng: np.random.Generator, ground: str, size: int = 160, max_blur_
 
 @lru_cache(maxsize=4)
 def _marker_template(marker_id: int) -> np.ndarray:
-    cell = 32
-    side = 6 * cell
-    dictionary = cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_4X4_50)
-    marker = cv2.aruco.generateImageMarker(dictionary, marker_id, side)
-    quad = int(round(side * MARKER_QUAD_M / MARKER_SIDE_M))
-    img = np.full((quad, quad), 255, np.uint8)
-    o = (quad - side) // 2
-    img[o:o + side, o:o + side] = marker
-    return img
+    return marker_quad_image(marker_id, px_per_cell=32)  # the sim's marker, finer
 
 
 @dataclass(frozen=True)

@@ -19,6 +19,7 @@ import textwrap
 import gymnasium as gym
 import numpy as np
 import pytest
+from compare import assert_same
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -31,24 +32,6 @@ from stereopath.envs.terrain import HILL
 from stereopath.episode import METRIC_FIELDS
 
 SMALL = dict(image_width_px=320, image_height_px=320, tracking_roi_px=128)
-
-
-def _same(a, b, path="obs"):
-    if isinstance(a, dict):
-        assert a.keys() == b.keys(), path
-        for k in a:
-            _same(a[k], b[k], f"{path}.{k}")
-    elif isinstance(a, (list, tuple)):
-        assert len(a) == len(b), path
-        for i, (x, y) in enumerate(zip(a, b, strict=True)):
-            _same(x, y, f"{path}[{i}]")
-    elif isinstance(a, np.ndarray):
-        assert a.dtype == b.dtype and a.shape == b.shape, path
-        assert np.array_equal(a, b, equal_nan=a.dtype.kind == "f"), path
-    elif isinstance(a, float) and math.isnan(a):
-        assert isinstance(b, float) and math.isnan(b), path
-    else:
-        assert a == b, path
 
 
 # --- item 1: reset(seed) does not depend on the history; no leak ------------------------------------
@@ -377,7 +360,7 @@ def test_reset_seed_after_any_history_gives_a_fresh_envs_stream(history, seed, p
             for a in actions[:n_steps]:
                 if any(env.step(np.array(a, np.float32))[2:4]):
                     break
-        _same(_stream(env, seed, pose), _reference(seed, pose), "stream")
+        assert_same(_stream(env, seed, pose), _reference(seed, pose), "stream")
     finally:
         env.close()
 

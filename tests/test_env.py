@@ -10,6 +10,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import pytest
+from compare import assert_same
 from gymnasium.utils.env_checker import check_env
 
 import stereopath.envs as envs
@@ -20,24 +21,10 @@ ROOT = Path(__file__).resolve().parents[1]
 SMALL = dict(image_width_px=320, image_height_px=320, tracking_roi_px=128)
 
 
-def _assert_same(a, b, path="obs"):
-    if isinstance(a, dict):
-        assert a.keys() == b.keys(), path
-        for k in a:
-            _assert_same(a[k], b[k], f"{path}.{k}")
-    elif isinstance(a, np.ndarray):
-        assert a.dtype == b.dtype and a.shape == b.shape, path
-        assert np.array_equal(a, b, equal_nan=a.dtype.kind == "f"), path
-    elif isinstance(a, float) and math.isnan(a):
-        assert isinstance(b, float) and math.isnan(b), path
-    else:
-        assert a == b, path
-
-
 def test_registration_is_idempotent_and_both_ids_work():
     envs.register()
     envs.register()
-    for env_id in ("StereoPath-v0", "envs:StereoPath-v0"):
+    for env_id in ("StereoPath-v0", "stereopath:StereoPath-v0"):
         env = gym.make(env_id, **SMALL)
         assert env.spec.max_episode_steps == envs.MAX_EPISODE_STEPS
         env.close()
@@ -72,15 +59,15 @@ def test_two_instances_same_seed_identical_50_steps_and_seeds_differ():
     e1, e2 = gym.make("StereoPath-v0", **SMALL), gym.make("StereoPath-v0", **SMALL)
     o1, i1 = e1.reset(seed=7)
     o2, i2 = e2.reset(seed=7)
-    _assert_same(o1, o2)
-    _assert_same(i1, i2, "info")
+    assert_same(o1, o2)
+    assert_same(i1, i2, "info")
     rng = np.random.default_rng(0)
     for _ in range(50):
         a = rng.uniform(-1, 1, 2).astype(np.float32)
         r1, r2 = e1.step(a), e2.step(a)
-        _assert_same(r1[0], r2[0])
+        assert_same(r1[0], r2[0])
         assert r1[1:4] == r2[1:4]
-        _assert_same(r1[4], r2[4], "info")
+        assert_same(r1[4], r2[4], "info")
     h7 = e1.unwrapped.ground_truth().heights_m.copy()
     e1.reset(seed=8)
     assert not np.array_equal(h7, e1.unwrapped.ground_truth().heights_m)
@@ -99,7 +86,7 @@ def test_two_envs_do_not_interfere_and_close_is_idempotent():
     for k in range(20):
         oa = a.step(np.array([0.6, 0.2]))[0]
         b.step(np.array([-0.5, 0.8]))
-        _assert_same(oa, solo_obs[k])
+        assert_same(oa, solo_obs[k])
     a.close()
     a.close()
     b.close()
