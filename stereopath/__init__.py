@@ -4,13 +4,26 @@
 pybullet or OpenCV: the env module is named by string and loaded on the first ``gym.make``.
 ``gym.make("stereopath:StereoPath-v0")`` imports this package itself.
 
+Registration is lazy when Gymnasium has not been imported yet: importing Gymnasium costs about
+0.3 s (numpy and its spaces), which the ``stereopath perceive`` command, a Gymnasium-free job,
+should not pay. If Gymnasium is already imported, ``import stereopath`` registers at once;
+otherwise it adds a one-shot import hook (:class:`_RegisterWhenGymnasiumLoads`) to
+``sys.meta_path`` that registers right after Gymnasium's own module has run -- before any
+``gym.make`` can be reached -- and then removes itself. So ``import stereopath; import gymnasium
+as gym; gym.make("StereoPath-v0")`` works in either import order.
+
 The subpackages are ``stereopath.envs``, ``stereopath.perception``, ``stereopath.planning``,
 ``stereopath.control`` and ``stereopath.assets``; ``stereopath.cli`` is the ``stereopath`` command.
 """
 
 from __future__ import annotations
 
+import importlib.abc
+import importlib.machinery
+import sys
 from importlib.metadata import PackageNotFoundError, version
+from types import ModuleType
+from typing import Any
 
 try:
     __version__ = version("stereopath")
@@ -34,6 +47,37 @@ def register() -> None:
                      additional_wrappers=(guard,))
 
 
-register()
+class _RegisterWhenGymnasiumLoads(importlib.abc.MetaPathFinder):
+    """A one-shot ``sys.meta_path`` hook: when ``gymnasium`` is imported, it is loaded as usual (the
+    other finders find it) and :func:`register` runs right after its module has executed."""
+
+    def find_spec(self, fullname: str, path: Any = None, target: ModuleType | None = None
+                  ) -> importlib.machinery.ModuleSpec | None:
+        if fullname != "gymnasium":
+            return None
+        _remove_hook(self)
+        spec = importlib.machinery.PathFinder.find_spec(fullname, path)
+        if spec is None or spec.loader is None or not hasattr(spec.loader, "exec_module"):
+            return spec
+        loader = spec.loader
+        run = loader.exec_module
+
+        def exec_and_register(module: ModuleType) -> None:
+            run(module)
+            register()
+
+        loader.exec_module = exec_and_register  # type: ignore[method-assign]  # this spec's loader only
+        return spec
+
+
+def _remove_hook(hook: object) -> None:
+    if hook in sys.meta_path:
+        sys.meta_path.remove(hook)
+
+
+if "gymnasium" in sys.modules:
+    register()
+elif not any(isinstance(f, _RegisterWhenGymnasiumLoads) for f in sys.meta_path):
+    sys.meta_path.insert(0, _RegisterWhenGymnasiumLoads())
 
 __all__ = ["ENTRY_POINT", "ENV_ID", "MAX_EPISODE_STEPS", "__version__", "register"]

@@ -93,30 +93,40 @@ def prepare_out_dir(path: Path | str, option: str = "--out", files: Sequence[str
     return p
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The command's parser; ``only="perceive"``: with that subcommand alone (what :func:`main` builds
+    for ``stereopath perceive ...``: the other subcommands' parsers import the env, pybullet and
+    gymnasium for their choices, about 0.3 s that perceive does not need)."""
     parser = OneLineParser(
         prog="stereopath",
         description="StereoPath: a closed-loop PyBullet testbed for image-based, terrain-aware path planning "
         "(a UAV's stereo survey guides a UGV around hills, pits and boxes).",
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=OneLineParser)
-    from stereopath import bench_cmd, episode_cmd, perceive_cmd
+    from stereopath import perceive_cmd
 
-    episode_cmd.add_parser(sub)
-    bench_cmd.add_parser(sub)
+    if only is None:
+        from stereopath import bench_cmd, episode_cmd
+
+        episode_cmd.add_parser(sub)
+        bench_cmd.add_parser(sub)
+    elif only != "perceive":
+        raise ValueError(f"only={only!r}: allowed None or 'perceive'")
     perceive_cmd.add_parser(sub)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    from stereopath.bench import import_quietly
-
-    import_quietly("pybullet")  # its build-time banner would be a second line on stderr
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    words = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser("perceive" if words[:1] == ["perceive"] else None)
+    args = parser.parse_args(words)
     if args.command is None:
         parser.print_help()
         return 0
+    if args.command != "perceive":  # perceive never imports pybullet (0.1-0.2 s of start-up saved)
+        from stereopath.bench import import_quietly
+
+        import_quietly("pybullet")  # its build-time banner would be a second line on stderr
     try:
         return int(args.func(args))
     except UsageError as err:  # a subcommand without the decorator
