@@ -118,15 +118,16 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     words = list(sys.argv[1:] if argv is None else argv)
-    parser = build_parser("perceive" if words[:1] == ["perceive"] else None)
+    only = "perceive" if words[:1] == ["perceive"] else None
+    if only is None:  # perceive never imports pybullet (0.1-0.2 s of start-up saved)
+        from stereopath.bench import import_quietly
+
+        import_quietly("pybullet")  # its build-time banner would be a second line on stderr
+    parser = build_parser(only)
     args = parser.parse_args(words)
     if args.command is None:
         parser.print_help()
         return 0
-    if args.command != "perceive":  # perceive never imports pybullet (0.1-0.2 s of start-up saved)
-        from stereopath.bench import import_quietly
-
-        import_quietly("pybullet")  # its build-time banner would be a second line on stderr
     try:
         return int(args.func(args))
     except UsageError as err:  # a subcommand without the decorator
