@@ -227,6 +227,10 @@ def _mono_image_map(left: np.ndarray, gray: np.ndarray, hsv: np.ndarray, transfo
 
 
 _MONO_PARTS = (_mono_marker, _mono_goal, _mono_features, _mono_image_map)
+#: the parts that need the pixel-to-world transform (the marker's and the goal's expected size in
+#: pixels); the others read only the pixels, so with no camera height in the calibration they run
+#: while SGBM does, not after the height has been estimated from the disparities
+_MONO_SIZED = (_mono_marker, _mono_goal)
 
 
 def _monocular(left: np.ndarray, gray: np.ndarray, hsv: np.ndarray, transform: PixelWorldTransform,
@@ -544,8 +548,10 @@ def _perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any
     side_args = (left, right, gray_l, gray_r, drange, sp, roi4, d_ground_known, cfg.max_epipolar_error_px, sigma_n)
     side_task = _SideTask()
     side_future = pool.submit(side_task, *side_args) if pool is not None else None
-    mono_futures = [pool.submit(_after_side, part, side_task, left, gray_l, transform, cfg, roi4)
-                    for part in _MONO_PARTS] if (pool is not None and cam_h is not None) else None
+    # (without a camera height only the parts that do not need the transform: the others wait for the estimate)
+    mono_futures = {part: pool.submit(_after_side, part, side_task, left, gray_l, transform, cfg, roi4)
+                    for part in _MONO_PARTS if cam_h is not None or part not in _MONO_SIZED} \
+        if pool is not None else None
     # where the grid's cells fall in the image (for the single-image map), once the second thread is free
     pixels_future = pool.submit(grid_pixels, transform, grid, 0.0) if (pool is not None and grid is not None) \
         else None
@@ -618,8 +624,9 @@ def _perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any
         transform = PixelWorldTransform.from_calibration(cal, cam_h)
         grid = _arena_grid(cfg, transform, shape)
         if pool is not None:  # the monocular stages, now that the transform is known: on the second thread
-            mono_futures = [pool.submit(_after_side, part, side_task, left, gray_l, transform, cfg, roi4)
-                            for part in _MONO_PARTS]
+            assert mono_futures is not None
+            mono_futures.update({part: pool.submit(_after_side, part, side_task, left, gray_l, transform, cfg, roi4)
+                                 for part in _MONO_SIZED})
     assert grid is not None
     arena_px = _arena_pixel_mask(grid, transform, shape, 0.0)
     n_arena = max(int(arena_px.sum()), 1)
@@ -709,7 +716,8 @@ def _perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any
     # the monocular half -----------------------------------------------------------------------------
     if mono_futures is not None:  # the side task is done: a part not started yet runs here
         mono = {}
-        for part, fut in zip(_MONO_PARTS, mono_futures, strict=True):
+        for part in _MONO_PARTS:
+            fut = mono_futures[part]
             mono.update(_collect(fut, _after_side, part, side_task, left, gray_l, transform, cfg, roi4))
     else:
         mono = _monocular(left, gray_l, side_task.hsv, transform, cfg, roi4)
