@@ -343,6 +343,12 @@ class _SideTask:
         return replace(first, seg=seg, band=band, t_segments=t_seg)
 
 
+def _submission_order(futures: dict[Any, Future[Any]]) -> Any:
+    """Sort key: the position at which a part's future was submitted (the dict's insertion order)."""
+    pos = {part: i for i, part in enumerate(futures)}
+    return pos.__getitem__
+
+
 def _after_side(part: Any, side: _SideTask, left: np.ndarray, gray: np.ndarray, transform: PixelWorldTransform,
                 config: PerceptionConfig, roi4: tuple[int, int, int, int]) -> dict[str, Any]:
     """A monocular part, run after the side task (it reads the HSV image the side task made)."""
@@ -715,10 +721,14 @@ def _perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any
 
     # the monocular half -----------------------------------------------------------------------------
     if mono_futures is not None:  # the side task is done: a part not started yet runs here
+        # the last submitted first: while the second thread runs the part at the head of its queue,
+        # this one takes the parts behind it instead of waiting (the results do not depend on where
+        # a part ran, and the dict is assembled in the fixed order)
+        done = {part: _collect(mono_futures[part], _after_side, part, side_task, left, gray_l, transform, cfg, roi4)
+                for part in sorted(mono_futures, key=_submission_order(mono_futures), reverse=True)}
         mono = {}
         for part in _MONO_PARTS:
-            fut = mono_futures[part]
-            mono.update(_collect(fut, _after_side, part, side_task, left, gray_l, transform, cfg, roi4))
+            mono.update(done[part])
     else:
         mono = _monocular(left, gray_l, side_task.hsv, transform, cfg, roi4)
     for k in ("marker", "goal", "features_image", "image_map"):
