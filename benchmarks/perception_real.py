@@ -130,7 +130,8 @@ def confident_half_bad(disp: np.ndarray, confidence: np.ndarray, truth: np.ndarr
 
 STEPS = {  # each step of perceive's disparity, switched off alone (multi-scale: switched on)
     "left-right check (disp12MaxDiff 1 -> off)": {"disp12_max_diff_px": -1},
-    "speckle filter (100/2 -> off)": {"speckle_window_px": 0},
+    "speckle filter (50/2 -> off)": {"speckle_window_px": 0},
+    "speckle window (50 -> 100, plain SGBM's)": {"speckle_window_px": 100},
     "sub-pixel step (off)": {"subpixel": False},
     "untextured pixels keep SGBM (-> rejected)": {"keep_untextured": False},
     "noise-scaled penalties (-> P1 4/px)": {"penalty_per_noise_grey": 0.0},

@@ -91,7 +91,11 @@ class StereoParams:
     flat_band_px: int = 0  # > 0: unmatched untextured regions and a rim this wide are left out (0: kept)
     penalty_per_noise_grey: float = 6.0  # P1 per px at least this x the image noise [grey] (P2 in proportion)
     max_penalty_factor: float = 3.0  # ... and at most this x p1_per_px
-    speckle_window_px: int = 100  # SGBM's speckle filter: blobs up to this many px ... (0: off)
+    # SGBM's speckle filter: blobs up to this many px ... (0: off). 50, not plain SGBM's 100: on 3x3 blocks a
+    # blob of one surface's matches is smaller than on 5x5 (100 x (3/5)^2 = 36 would be the same block area);
+    # measured on the real pairs (README 'Real data'): 100 left 4 Spirit pairs 5-10 points short of plain
+    # SGBM's coverage, 36 put KITTI's bad-3 above plain's, 50 keeps every pair level
+    speckle_window_px: int = 50
     speckle_range_px: int = 2  # ... differing from their surroundings by more than this are removed
     speckle_min_noise_grey: float = 1.0  # ... in images noisier than this (below: quantisation only, no speckles)
     keep_untextured: bool = True  # too little texture for the sub-pixel step: SGBM's value kept, not refined

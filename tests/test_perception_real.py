@@ -65,15 +65,9 @@ def test_confidence_ranks_the_bad_pixels_last(results: dict, name: str) -> None:
 
 
 MARS = [f"mars_{i:02d}" for i in range(1, 7)]
-# measured: on these four the plain SGBM's extra coverage lies on the distant terrain, whose
-# matches (isolated blobs of scattered disparity, docs/real/) perceive's speckle filter and
-# uniqueness 15 reject; recorded as known shortfalls (strict: a pass would be reported)
-_MARS_SHORT = {"mars_01", "mars_04", "mars_05", "mars_06"}
 
 
-@pytest.mark.parametrize("name", [pytest.param(m, marks=pytest.mark.xfail(
-    strict=True, reason="coverage short of plain SGBM's minus 2 points (README 'Real data')"))
-    if m in _MARS_SHORT else m for m in MARS])
+@pytest.mark.parametrize("name", MARS)
 def test_mars_coverage_level_with_plain_sgbm(results: dict, name: str) -> None:
     p, plain, scene = results[name]
     cov0, _ = real.score(plain, None, p.bad_px)
