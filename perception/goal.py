@@ -125,6 +125,10 @@ def find_goal(rgb: np.ndarray, transform: PixelWorldTransform, radius_m: float, 
         hsv_full = cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV_FULL)
     goal_hue = rgb_to_hue_deg(goal_rgb)
     evidence = goal_evidence(hsv_full[v0:v1, u0:u1], goal_hue, hue_tolerance_deg, goal_rgb)
+    if cv2.countNonZero(evidence) == 0:
+        # nothing of the goal's colour: the smoothed image is zero too, so it has no edges and the
+        # transform no circle -- the same result as running it (the smoothing and the transform skipped)
+        return None, f"no circle with a radius of {r_min}..{r_max} px in the image"
     evidence = cv2.GaussianBlur(evidence, (0, 0), max(1.0, SMOOTHING_PER_RADIUS * r_exp))
     # accumulator at half resolution (dp=2): the centre is refined on the blob at full resolution
     circles = cv2.HoughCircles(evidence, cv2.HOUGH_GRADIENT_ALT, dp=2.0, minDist=float(2 * r_min),

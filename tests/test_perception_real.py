@@ -5,8 +5,8 @@ elsewhere), loaded by ``benchmarks/perception_real.py`` -- the same pairs, calib
 definitions as the benchmark that prints the README's "Real data" table: coverage = share of
 ground-truth pixels with a finite positive disparity, bad-N = share of those off by more than
 N px (Teddy 2, KITTI 3 on disp_noc), plain SGBM = OpenCV StereoSGBM 3-way, block 5,
-P1 = 8*3*25, P2 = 32*3*25, uniqueness 10, speckle 100/2. What is scored is ``scene.disparity_px``,
-the disparity the height map is built from (disparity.npy).
+P1 = 8*3*25, P2 = 32*3*25, uniqueness 10, speckle 100/2 (perceive: 50/2 on its 3x3 blocks). What is
+scored is ``scene.disparity_px``, the disparity the height map is built from (disparity.npy).
 """
 
 from __future__ import annotations
@@ -116,7 +116,8 @@ def test_cli_identical_pair_without_camera_height(tmp_path: Path) -> None:
 
 
 def test_parallel_and_sequential_agree_on_a_real_pair(results: dict) -> None:
-    """Without a camera height the monocular stages start once it is estimated, and SGBM keeps the
+    """Without a camera height the marker and goal searches start once it is estimated (the image
+    features and the saturated map at once, beside SGBM), and SGBM keeps the
     right image as given below the flagged epipolar offset: both orders still give one model."""
     p, _, scene = results["kitti_000070"]  # its rows are re-aligned (0.3 px): the SGBM choice is exercised
     seq = perceive(p.left, p.right, p.calibration, PerceptionConfig(parallel=False))
@@ -125,3 +126,31 @@ def test_parallel_and_sequential_agree_on_a_real_pair(results: dict) -> None:
     np.testing.assert_array_equal(seq.height_m, scene.height_m)
     np.testing.assert_array_equal(seq.obstacles, scene.obstacles)
     assert seq.stages == scene.stages and seq.status == scene.status
+
+
+@pytest.mark.parametrize("name", ["mars_01", "teddy"])
+def test_goal_without_goal_colour_skips_the_transform_with_its_result(name: str) -> None:
+    """find_goal returns early when no pixel has the goal's colour; the transform it skips finds no
+    circle on that image (smoothed zero has no edges), so the result is the one it would give. On
+    Teddy (yellow toys) the evidence is not empty and the transform runs."""
+    import cv2
+
+    from stereopath.perception import goal as goal_mod
+    from stereopath.perception.calibration import PixelWorldTransform, StereoCalibration
+
+    p = next(q for q in real.load_pairs() if q.name == name)
+    g = PerceptionConfig().goal
+    hsv = cv2.cvtColor(p.left, cv2.COLOR_RGB2HSV_FULL)
+    evidence = goal_mod.goal_evidence(hsv, goal_mod.rgb_to_hue_deg(g.rgb), g.hue_tolerance_deg, g.rgb)
+    transform = PixelWorldTransform.from_calibration(StereoCalibration.from_dict(p.calibration), 2.0)
+    det, why = goal_mod.find_goal(p.left, transform, g.radius_m, g.rgb, 0.0, g.height_m, g.radius_band,
+                                  g.sensitivity, g.hue_tolerance_deg, g.min_saturation, g.min_fill,
+                                  g.max_radius_error)
+    assert det is None
+    if name == "mars_01":
+        assert cv2.countNonZero(evidence) == 0 and why.startswith("no circle with a radius")
+        smooth = cv2.GaussianBlur(evidence, (0, 0), 3.0)
+        assert cv2.HoughCircles(smooth, cv2.HOUGH_GRADIENT_ALT, dp=2.0, minDist=10.0, param1=300.0,
+                                param2=g.sensitivity, minRadius=5, maxRadius=60) is None
+    else:
+        assert cv2.countNonZero(evidence) > 0
