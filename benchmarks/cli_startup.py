@@ -7,7 +7,9 @@ Teddy, with benchmarks/perception_real.py's calibration as a JSON file) in fresh
 - perceive: perceive's own time inside that command (``timings_s["total"]`` of scene.json);
 - start-up = wall - perceive (interpreter, imports, argument parsing, reading the images and the
   calibration, writing the outputs) -- the figure issue 15 bounds at 0.6 s;
-- imports: the modules the command imports, timed alone in a fresh process;
+- imports: the modules the command imports, timed alone in a fresh process, beside what it imported
+  before perceive got its own parser and Gymnasium's registration became lazy (gymnasium, pybullet
+  and every subcommand's parser);
 - first-call penalty: perceive's first call in a process minus a warm call in the same process
   (numba loading its cached kernels, OpenCV's first allocations); it is part of ``perceive`` above,
   not of start-up, and is printed so that what remains is stated.
@@ -39,6 +41,9 @@ from perception_real import load_pairs  # noqa: E402
 
 _IMPORTS = ("import stereopath.cli as c; c.build_parser('perceive'); from stereopath import perception; "
             "from stereopath.perception.calib_formats import read_calibration")
+_IMPORTS_BEFORE = ("import gymnasium, pybullet; import stereopath.cli as c; c.build_parser(); "
+                   "from stereopath import perception; "
+                   "from stereopath.perception.calib_formats import read_calibration")
 _FIRST_CALL = """
 import json, sys, time
 import cv2
@@ -80,14 +85,18 @@ def main(argv: list[str] | None = None) -> int:
         for _ in range(args.repeats):
             walls.append(_wall(cli))
             percs.append(json.loads((Path(out) / "scene.json").read_text())["timings_s"]["total"])
-        imports = [_wall([py, "-c", _IMPORTS]) - _wall([py, "-c", "pass"]) for _ in range(args.repeats)]
+        bare = [_wall([py, "-c", "pass"]) for _ in range(args.repeats)]
+        imports = [_wall([py, "-c", _IMPORTS]) for _ in range(args.repeats)]
+        before = [_wall([py, "-c", _IMPORTS_BEFORE]) for _ in range(args.repeats)]
         firsts = json.loads(subprocess.run([py, "-c", _FIRST_CALL, left, right, calib], check=True,
                                            capture_output=True, text=True).stdout)
     heavy = subprocess.run([py, "-c", _CHECK], check=True, capture_output=True, text=True).stdout.strip()
     wall, perc = statistics.median(walls), statistics.median(percs)
     print(f"stereopath perceive on Teddy, medians of {args.repeats} [s] (warm compile cache):")
     print(f"  wall {wall:.3f}  perceive {perc:.3f}  start-up (wall - perceive) {wall - perc:.3f}  (target <= 0.6)")
-    print(f"  imports alone (minus a bare interpreter) {statistics.median(imports):.3f}")
+    b = statistics.median(bare)
+    print(f"  imports alone (minus a bare interpreter, {b:.3f}): {statistics.median(imports) - b:.3f}; "
+          f"before (gymnasium, pybullet, all parsers) {statistics.median(before) - b:.3f}")
     print(f"  perceive in one process: first {firsts[0]:.3f}, then {firsts[1]:.3f}, {firsts[2]:.3f} "
           f"(first-call penalty {firsts[0] - min(firsts[1:]):.3f}, inside 'perceive' above)")
     print(f"  heavy modules imported for perceive: {heavy or 'none (gymnasium, pybullet, ray, matplotlib absent)'}")
