@@ -668,7 +668,11 @@ def _perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any
     interior = cv2.erode(arena_px.astype(np.uint8), np.ones((2 * margin + 1, 2 * margin + 1), np.uint8)) > 0
     focal_baseline = transform.fx * transform.baseline_m
     dfeat_args = (combined, roi4, d_lo, span, interior, f, focal_baseline, transform.doffs_px)
-    dfeat_future = pool.submit(_disparity_features, *dfeat_args) if pool is not None else None
+    # (with an estimated camera height the second thread has the marker and goal searches still ahead of
+    # it: the disparity features then run on this thread, when collected -- measured 0-15 % faster on the
+    # real pairs, the same result)
+    dfeat_future = pool.submit(_disparity_features, *dfeat_args) \
+        if pool is not None and height_source != "estimated" else None
     t = tick("features_corners", t)
 
     # height map, ground plane, traversability ---------------------------------------------------------
