@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import importlib.abc
 import importlib.machinery
+import importlib.util
 import sys
 from importlib.metadata import PackageNotFoundError, version
 from types import ModuleType
@@ -56,7 +57,7 @@ class _RegisterWhenGymnasiumLoads(importlib.abc.MetaPathFinder):
         if fullname != "gymnasium":
             return None
         _remove_hook(self)
-        spec = importlib.machinery.PathFinder.find_spec(fullname, path)
+        spec = importlib.util.find_spec(fullname)  # the other finders, this hook removed
         if spec is None or spec.loader is None or not hasattr(spec.loader, "exec_module"):
             return spec
         loader = spec.loader
