@@ -227,6 +227,10 @@ def _mono_image_map(left: np.ndarray, gray: np.ndarray, hsv: np.ndarray, transfo
 
 
 _MONO_PARTS = (_mono_marker, _mono_goal, _mono_features, _mono_image_map)
+#: the parts that need the pixel-to-world transform (the marker's and the goal's expected size in
+#: pixels); the others read only the pixels, so with no camera height in the calibration they run
+#: while SGBM does, not after the height has been estimated from the disparities
+_MONO_SIZED = (_mono_marker, _mono_goal)
 
 
 def _monocular(left: np.ndarray, gray: np.ndarray, hsv: np.ndarray, transform: PixelWorldTransform,
@@ -337,6 +341,12 @@ class _SideTask:
         self.epipolar.set_result(first)
         seg, t_seg, band = _segments(left, first.right, drange, sp, roi4, sigma_n, d_ground)
         return replace(first, seg=seg, band=band, t_segments=t_seg)
+
+
+def _submission_order(futures: dict[Any, Future[Any]]) -> Any:
+    """Sort key: the position at which a part's future was submitted (the dict's insertion order)."""
+    pos = {part: i for i, part in enumerate(futures)}
+    return pos.__getitem__
 
 
 def _after_side(part: Any, side: _SideTask, left: np.ndarray, gray: np.ndarray, transform: PixelWorldTransform,
@@ -544,8 +554,10 @@ def _perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any
     side_args = (left, right, gray_l, gray_r, drange, sp, roi4, d_ground_known, cfg.max_epipolar_error_px, sigma_n)
     side_task = _SideTask()
     side_future = pool.submit(side_task, *side_args) if pool is not None else None
-    mono_futures = [pool.submit(_after_side, part, side_task, left, gray_l, transform, cfg, roi4)
-                    for part in _MONO_PARTS] if (pool is not None and cam_h is not None) else None
+    # (without a camera height only the parts that do not need the transform: the others wait for the estimate)
+    mono_futures = {part: pool.submit(_after_side, part, side_task, left, gray_l, transform, cfg, roi4)
+                    for part in _MONO_PARTS if cam_h is not None or part not in _MONO_SIZED} \
+        if pool is not None else None
     # where the grid's cells fall in the image (for the single-image map), once the second thread is free
     pixels_future = pool.submit(grid_pixels, transform, grid, 0.0) if (pool is not None and grid is not None) \
         else None
@@ -618,8 +630,9 @@ def _perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any
         transform = PixelWorldTransform.from_calibration(cal, cam_h)
         grid = _arena_grid(cfg, transform, shape)
         if pool is not None:  # the monocular stages, now that the transform is known: on the second thread
-            mono_futures = [pool.submit(_after_side, part, side_task, left, gray_l, transform, cfg, roi4)
-                            for part in _MONO_PARTS]
+            assert mono_futures is not None
+            mono_futures.update({part: pool.submit(_after_side, part, side_task, left, gray_l, transform, cfg, roi4)
+                                 for part in _MONO_SIZED})
     assert grid is not None
     arena_px = _arena_pixel_mask(grid, transform, shape, 0.0)
     n_arena = max(int(arena_px.sum()), 1)
@@ -655,7 +668,11 @@ def _perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any
     interior = cv2.erode(arena_px.astype(np.uint8), np.ones((2 * margin + 1, 2 * margin + 1), np.uint8)) > 0
     focal_baseline = transform.fx * transform.baseline_m
     dfeat_args = (combined, roi4, d_lo, span, interior, f, focal_baseline, transform.doffs_px)
-    dfeat_future = pool.submit(_disparity_features, *dfeat_args) if pool is not None else None
+    # (with an estimated camera height the second thread has the marker and goal searches still ahead of
+    # it: the disparity features then run on this thread, when collected -- measured 0-15 % faster on the
+    # real pairs, the same result)
+    dfeat_future = pool.submit(_disparity_features, *dfeat_args) \
+        if pool is not None and height_source != "estimated" else None
     t = tick("features_corners", t)
 
     # height map, ground plane, traversability ---------------------------------------------------------
@@ -708,9 +725,14 @@ def _perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any
 
     # the monocular half -----------------------------------------------------------------------------
     if mono_futures is not None:  # the side task is done: a part not started yet runs here
+        # the last submitted first: while the second thread runs the part at the head of its queue,
+        # this one takes the parts behind it instead of waiting (the results do not depend on where
+        # a part ran, and the dict is assembled in the fixed order)
+        done = {part: _collect(mono_futures[part], _after_side, part, side_task, left, gray_l, transform, cfg, roi4)
+                for part in sorted(mono_futures, key=_submission_order(mono_futures), reverse=True)}
         mono = {}
-        for part, fut in zip(_MONO_PARTS, mono_futures, strict=True):
-            mono.update(_collect(fut, _after_side, part, side_task, left, gray_l, transform, cfg, roi4))
+        for part in _MONO_PARTS:
+            mono.update(done[part])
     else:
         mono = _monocular(left, gray_l, side_task.hsv, transform, cfg, roi4)
     for k in ("marker", "goal", "features_image", "image_map"):
