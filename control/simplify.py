@@ -20,6 +20,7 @@ import math
 import numpy as np
 
 from stereopath.control.smoothing import OccupancyFn, grid_occupancy
+from stereopath.planning.raster import segment_free
 
 
 def _chord_distances(points: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -43,7 +44,9 @@ def simplify_polyline(
     """Subset (M, 2) of ``waypoints_m`` (K, 2) [m] within ``tolerance_m`` of the input polyline.
 
     ``occupancy`` as in ``smooth_path`` (callable or bool grid with ``cell_size_m``, ``origin_m``);
-    with it, every kept leg is free wherever the input legs were.
+    with it, every kept leg is free wherever the input legs were. A grid is tested exactly (every
+    cell a new chord touches, ``stereopath.planning.raster.segment_free``, as the planners do); a
+    callable is sampled every ``step_m``.
     """
     w = np.asarray(waypoints_m, dtype=float)
     if w.ndim != 2 or w.shape[1] != 2 or w.shape[0] < 2 or not np.all(np.isfinite(w)):
@@ -53,15 +56,23 @@ def simplify_polyline(
     if not (isinstance(step_m, (int, float)) and math.isfinite(step_m) and 1e-3 <= step_m <= 1.0):
         raise ValueError(f"step_m must be in [0.001, 1] m, got {step_m!r}")
     blocked: OccupancyFn | None = None
+    grid: np.ndarray | None = None
     if callable(occupancy):
         blocked = occupancy
     elif occupancy is not None:
         if cell_size_m is None or origin_m is None:
             raise ValueError("occupancy: a grid needs cell_size_m and origin_m")
-        blocked = grid_occupancy(np.asarray(occupancy), cell_size_m, origin_m)
-        step_m = min(step_m, 0.5 * cell_size_m)
+        grid_occupancy(np.asarray(occupancy), cell_size_m, origin_m)  # validates the grid and its frame
+        grid = np.ascontiguousarray(occupancy, dtype=bool)
+        o = np.asarray(origin_m, dtype=float)
 
     def chord_free(a: np.ndarray, b: np.ndarray) -> bool:
+        if grid is not None:
+            # the exact cell test of every planner (each cell the chord touches is free; outside the
+            # grid is blocked): sampling the chord could step over the corner of a blocked cell
+            r0, c0 = (a[1] - o[1]) / cell_size_m, (a[0] - o[0]) / cell_size_m
+            r1, c1 = (b[1] - o[1]) / cell_size_m, (b[0] - o[0]) / cell_size_m
+            return bool(segment_free(grid, float(r0), float(c0), float(r1), float(c1)))
         if blocked is None:
             return True
         n = int(math.ceil(float(np.linalg.norm(b - a)) / step_m)) + 1

@@ -332,3 +332,21 @@ def test_simplification_keeps_legs_free() -> None:
         assert not np.any(blocked(a + np.linspace(0.0, 1.0, 400)[:, None] * (b - a)))
     with pytest.raises(ValueError, match="tolerance_m"):
         simplify_polyline(dense, tolerance_m=-1.0)
+
+
+def test_simplify_never_cuts_the_corner_of_a_blocked_cell() -> None:
+    """A shortcut that clips a blocked cell's corner by a few mm must be refused: the grid is tested
+    exactly, cell by cell, as the planners test it (sampling the chord stepped over such slivers; seed 8
+    of the default sweep then failed in smoothing with 'the polyline itself touches a blocked cell')."""
+    from stereopath.planning.raster import segment_free
+
+    grid = np.zeros((10, 10), dtype=bool)
+    grid[5, 5] = True  # the cell x, y in [4.5, 5.5] m (cell 1 m, origin = centre of cell [0, 0])
+    a, b = np.array([5.0, 4.005]), np.array([6.0, 5.005])  # the chord crosses the cell's corner (5.5, 4.5)
+    via = np.array([6.3, 4.2])  # both legs through via stay clear of the cell
+    path = np.array([a, via, b])
+    rc = lambda p: (p[1], p[0])  # noqa: E731  (row = y, col = x here)
+    assert segment_free(grid, *rc(a), *rc(via)) and segment_free(grid, *rc(via), *rc(b))
+    assert not segment_free(grid, *rc(a), *rc(b))
+    out = simplify_polyline(path, tolerance_m=5.0, occupancy=grid, cell_size_m=1.0, origin_m=(0.0, 0.0))
+    np.testing.assert_array_equal(out, path)  # the via point stays
