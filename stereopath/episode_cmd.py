@@ -87,48 +87,17 @@ def validate_plugins(command: str, planners: list[str], controller: str | None) 
             raise UsageError(f"{option}: {err}") from None
 
 
-def _expects(default: Any, annotation: str) -> str:
-    if isinstance(default, bool):
-        return "true or false"
-    if isinstance(default, int):
-        return "an integer"
-    if isinstance(default, float):
-        return "a number"
-    if isinstance(default, tuple):
-        return "a [min, max] pair, e.g. " + json.dumps(list(default))
-    if isinstance(default, str):
-        return "a string"
-    return f"a value of type {annotation}"
-
-
-def _same_kind(value: Any, default: Any) -> bool:
-    """Whether ``value`` is the kind of value the field's preset ``default`` is (None: unknown, yes)."""
-    if default is None:
-        return True
-    if isinstance(default, bool):
-        return isinstance(value, bool)
-    if isinstance(default, int):
-        return isinstance(value, int) and not isinstance(value, bool)
-    if isinstance(default, float):
-        return isinstance(value, (int, float)) and not isinstance(value, bool)
-    if isinstance(default, tuple):
-        return isinstance(value, tuple) and len(value) == len(default)
-    return isinstance(value, type(default))
-
-
 def check_overrides(difficulty: str, overrides: dict[str, Any], option: str = "--set") -> None:
     """Validate env config overrides against the preset, one field at a time, then together.
 
     Every problem is a :class:`UsageError` naming the field and what it accepts: an unknown field
-    (with the list of fields), ``difficulty`` (chosen with --difficulty), a value the config rejects.
-    A value of another kind than the preset's (a string for a number) is reported with the kind the
-    field expects and the preset's value; otherwise the config's own message is kept, prefixed
-    with the field given.
+    (with the list of fields), ``difficulty`` (chosen with --difficulty), a value the config rejects
+    (the config's own message, which names the field, the value and the allowed kind and range:
+    ``envs.config.FIELD_RULES``), prefixed with the option.
     """
     from stereopath.envs.config import DIFFICULTIES, StereoPathConfig, preset
 
     fields = {f.name: f for f in dataclasses.fields(StereoPathConfig)}
-    base = preset(difficulty)
     for key, value in overrides.items():
         if key == "difficulty":
             raise UsageError(f"{option} difficulty: the scene preset is not a field to override; choose it with "
@@ -141,27 +110,12 @@ def check_overrides(difficulty: str, overrides: dict[str, Any], option: str = "-
         try:
             preset(difficulty, **{key: value})
         except (TypeError, ValueError) as err:
-            default = getattr(base, key)
-            shown = json.dumps(value) if _jsonable(value) else repr(value)
-            if not _same_kind(value, default):
-                raise UsageError(f"{option} {key}={shown}: {key} expects {_expects(default, str(fields[key].type))} "
-                                 f"(the {difficulty} preset's value: {default!r})") from None
-            if key in str(err):
-                raise UsageError(f"{option} {key}: {err}") from None
-            raise UsageError(f"{option} {key}={shown}: {err}") from None
+            raise UsageError(f"{option} {key}: {err}") from None
     try:
         preset(difficulty, **overrides)
     except (TypeError, ValueError) as err:  # a constraint between fields
         given = ", ".join(f"{k}={v!r}" for k, v in overrides.items())
         raise UsageError(f"{option} {given}: {err}") from None
-
-
-def _jsonable(value: Any) -> bool:
-    try:
-        json.dumps(value)
-    except (TypeError, ValueError):
-        return False
-    return True
 
 
 @user_errors_exit_2("episode")
