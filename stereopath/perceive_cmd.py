@@ -125,13 +125,6 @@ def check_marker_id(marker_id: int, dictionary: str) -> None:
                          f"allowed 0-{n - 1}")
 
 
-def positive_or_nan(values: np.ndarray) -> np.ndarray:
-    """float32 copy with every value that is not finite and positive set to NaN (the outputs' contract)."""
-    out = np.asarray(values, dtype=np.float32).copy()
-    out[~(np.isfinite(out) & (out > 0))] = np.nan
-    return out
-
-
 @user_errors_exit_2("perceive")
 def run(args: argparse.Namespace) -> int:
     from stereopath import perception
@@ -155,8 +148,9 @@ def run(args: argparse.Namespace) -> int:
         scene = perception.perceive(left, right, calib, cfg)
     except (ValueError, OSError) as err:  # e.g. an invalid calibration
         raise UsageError(str(err)) from None
-    np.save(out / "disparity.npy", positive_or_nan(scene.disparity_px))
-    np.save(out / "depth.npy", positive_or_nan(scene.depth_m))
+    # finite positive or NaN: the SceneModel's own contract (perception sets non-positive disparities NaN)
+    np.save(out / "disparity.npy", scene.disparity_px.astype(np.float32))
+    np.save(out / "depth.npy", scene.depth_m.astype(np.float32))
     np.save(out / "confidence.npy", scene.confidence.astype(np.float32))
     summary = scene.to_json_dict()
     summary["inputs"] = {"left": str(args.left), "right": str(args.right), "calib": str(args.calib),
