@@ -184,6 +184,10 @@ class StereoPathConfig:
     terrain: str = "blobs"  # "blobs" (hills/pits/boxes above), "natural" (seeded relief), "dem" (DEM windows)
     terrain_relief_m: Range = (0.3, 0.6)  # [m] relief span of natural/dem scenes, drawn per episode
     dem_path: str | None = None  # the DEM file of terrain="dem" (.npy, .npz, GeoTIFF/PNG)
+    # side of a dem window [DEM samples], drawn per episode: the arena shows (side - 1) samples, so a narrow
+    # window shows broad landforms; above ~50 samples (one per <= 0.2 m, half the UGV) the DEM's
+    # sample-to-sample noise becomes V-creases at the UGV's scale (envs/terrain_dem.py)
+    dem_window_samples: Range = (8.0, 48.0)
     # user heightmaps: where z = 0 lies in the map's heights [m] (None: the map's median); the drone flies
     # altitude_m above that z = 0
     heightmap_datum_m: float | None = None
@@ -455,6 +459,7 @@ FIELD_RULES: dict[str, FieldRule] = {
     "terrain": FieldRule("choice", choices=("blobs", "natural", "dem")),
     "terrain_relief_m": FieldRule("pair", 0.01, 5.0),
     "dem_path": FieldRule("path"),
+    "dem_window_samples": FieldRule("pair", 8.0, 4096.0),
     "heightmap_datum_m": FieldRule("opt_float", -1e4, 1e4),
     "heightmap_path": FieldRule("path"),
     "heightmap_texture_path": FieldRule("path"),

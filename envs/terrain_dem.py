@@ -10,15 +10,29 @@ naming the config field.
 
 ``generate_dem(cfg, rng, footprint_radius_m)`` builds one scene, every draw from ``rng``:
 
-1. a square window of the DEM: side ``s`` DEM samples drawn in [``MIN_WINDOW``, ``min(dem side / sqrt 2,
-   grid side)``], centre uniform where the window fits at every rotation, rotation uniform in
-   [0, 2 pi), a mirror flip with probability 1/2 (so 8 symmetries and all angles between occur);
+1. a square window of the DEM: side ``s`` DEM samples drawn in ``dem_window_samples`` (default 8-48; cut
+   to ``min(dem side / sqrt 2, grid side)``), centre uniform where the window fits at every rotation,
+   rotation uniform in [0, 2 pi), a mirror flip with probability 1/2 (so 8 symmetries and all angles
+   between occur). Why at most 48 samples by default: the shipped DEM has ~90 m samples; rescaled to a
+   0.3-0.6 m span over the 10 m arena, a 160-sample window is exaggerated 4-6x vertically and puts a
+   sample every 0.06 m, so the DEM's sample-to-sample noise (1 m integer heights, 90 m footprints) turns
+   into V-valleys narrower than the UGV: measured on 10 windows each (the vehicle rule, 21 deg), 0.2 %
+   of the arena untraversable at 20 samples, 2.5 % at 40, 6 % at 60, 31 % at 161 (nearly all of it the
+   nose's approach check in those V-creases). With at most 48 samples, one sample spans >= 0.21 m
+   (half the chassis), so the arena shows landforms, not the DEM's noise. Wider windows stay available
+   (the ladder's rough levels, or a user who wants them);
 2. resampled to the terrain grid (``terrain_cell_m``, ``arena_size_m``) by **bilinear interpolation**
-   at the grid points mapped into the DEM (:func:`window_source_points` then :func:`bilinear`). Why
-   bilinear, not area averaging: the window is never wider than the grid has samples, so every grid
-   cell is at most one DEM sample wide and there is nothing to average; bilinear is continuous (no
-   steps at DEM sample borders that the vehicle rule would read as 4 cm steps) and exact to test.
-   Area averaging would be the right choice only when shrinking, which the window bound rules out.
+   at the grid points mapped into the DEM (:func:`window_source_points` then :func:`bilinear`), then
+   **area-averaged over one DEM sample's footprint** (the odd box of cells nearest one sample's width).
+   Why bilinear: the window is never wider than the grid has samples, so every grid cell is at most
+   one DEM sample wide and there is nothing to average down; bilinear is continuous (no steps at DEM
+   sample borders that the vehicle rule would read as 4 cm steps) and does not overshoot (bicubic
+   made 50 % more untraversable cells on the same windows: its overshoot sharpens the valleys). Why
+   the box after it: bilinear is planar within a sample and creased along the sample lines, and a
+   concave crease of ~12 deg stops the UGV's nose; the creases are the resampling's, not the
+   landscape's. The box average of the bilinear surface is the DEM's quadratic B-spline: smooth, no
+   overshoot. Measured on 12 windows each at 48 samples: untraversable share 2.9 % -> 2.2 %,
+   connected obstacle specks 25 -> 11 per window.
 3. heights rescaled to a span drawn from ``terrain_relief_m`` (max - min over the grid equals the
    draw) and shifted so that the grid's median is z = 0 (the drone flies ``altitude_m`` above it);
 4. rocks and walls (``n_blocks``, ``n_walls``), start, goal and distractors placed as for the
@@ -130,11 +144,14 @@ class DemWindow:
     flip: bool
 
 
-def draw_window(rng: np.random.Generator, dem_shape: tuple[int, int], grid_n: int) -> DemWindow:
-    """A random window (side, centre, rotation, flip) that lies inside the DEM at its rotation."""
+def draw_window(rng: np.random.Generator, dem_shape: tuple[int, int], grid_n: int,
+                side_range: tuple[float, float] = (float(MIN_WINDOW), math.inf)) -> DemWindow:
+    """A random window (side, centre, rotation, flip) that lies inside the DEM at its rotation; the side
+    is drawn in ``side_range`` [DEM samples] cut to what fits (the DEM at any rotation, the grid's samples)."""
     rows, cols = dem_shape
-    hi = min((min(rows, cols) - 1.0) / math.sqrt(2.0), float(grid_n - 1))
-    side = float(rng.uniform(MIN_WINDOW, max(hi, MIN_WINDOW)))
+    hi = min((min(rows, cols) - 1.0) / math.sqrt(2.0), float(grid_n - 1), float(side_range[1]))
+    lo = min(max(float(side_range[0]), float(MIN_WINDOW)), hi)
+    side = float(rng.uniform(lo, max(hi, lo)))
     r = side / math.sqrt(2.0)  # half diagonal: the window fits at any rotation
     cr = float(rng.uniform(r, rows - 1 - r))
     cc = float(rng.uniform(r, cols - 1 - r))
@@ -171,12 +188,16 @@ def rescale_relief(h: np.ndarray, relief_m: float) -> np.ndarray:
     return out - np.median(out)
 
 
-def dem_heights(dem: np.ndarray, rng: np.random.Generator, grid_n: int,
-                relief_m: float) -> tuple[np.ndarray, DemWindow]:
+def dem_heights(dem: np.ndarray, rng: np.random.Generator, grid_n: int, relief_m: float,
+                side_range: tuple[float, float] = (float(MIN_WINDOW), math.inf)) -> tuple[np.ndarray, DemWindow]:
     """One window's heights [m] on a (grid_n, grid_n) grid and the window drawn."""
-    win = draw_window(rng, dem.shape, grid_n)  # type: ignore[arg-type]
+    win = draw_window(rng, dem.shape, grid_n, side_range)  # type: ignore[arg-type]
     src_r, src_c = window_source_points(win, grid_n)
-    return rescale_relief(bilinear(dem, src_r, src_c), relief_m), win
+    h = bilinear(dem, src_r, src_c)
+    k = 2 * int(math.floor((grid_n - 1) / win.side / 2)) + 1  # the odd box nearest one DEM sample [cells]
+    if k > 1:  # area average over one sample's footprint: the bilinear surface's creases rounded off
+        h = cv2.blur(h, (k, k), borderType=cv2.BORDER_REFLECT)
+    return rescale_relief(h, relief_m), win
 
 
 def generate_dem(cfg: StereoPathConfig, rng: np.random.Generator, footprint_radius_m: float) -> Terrain:
@@ -186,7 +207,7 @@ def generate_dem(cfg: StereoPathConfig, rng: np.random.Generator, footprint_radi
     dem = load_elevation(cfg.dem_path, "dem_path")  # type: ignore[arg-type]
     n = int(round(cfg.arena_size_m / cfg.terrain_cell_m)) + 1
     for _ in range(MAX_TRIES):
-        heights, _win = dem_heights(dem, rng, n, _uniform(rng, cfg.terrain_relief_m))
+        heights, _win = dem_heights(dem, rng, n, _uniform(rng, cfg.terrain_relief_m), cfg.dem_window_samples)
         t = place_scene(cfg, rng, heights, footprint_radius_m)
         if t is not None:
             return t

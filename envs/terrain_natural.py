@@ -96,6 +96,35 @@ def _segment_distance(xs: np.ndarray, ys: np.ndarray, a: np.ndarray, b: np.ndarr
 
 
 # --- the relief ----------------------------------------------------------------------------------------
+#: half-length [m] of the rounded foot and brow of a ramp or mound: its curvature radius is
+#: 2 FILLET_M / tan(slope) (~2 m at 21 deg), so the climbable-slope limit, not the nose's approach
+#: angle (~11.7 deg at a sharp crease, see stereopath.vehicle), decides whether the UGV climbs it
+FILLET_M = 0.4
+
+
+def filleted_rise(x_m: np.ndarray, tan_slope: float, height_m: float, fillet_m: float = FILLET_M) -> np.ndarray:
+    """The height of a planar ramp ``clip(tan_slope * x, 0, height)`` with its foot (x = 0) and brow
+    (x = height / tan_slope) rounded by parabolic blends of half-length ``fillet_m`` (C1: slope and
+    height continuous; ``fillet_m`` shrinks to a quarter of a short ramp's run)."""
+    run = height_m / tan_slope
+    b = min(fillet_m, 0.25 * run)
+    x = np.asarray(x_m, dtype=float)
+    out = np.clip(tan_slope * x, 0.0, height_m)
+    if b <= 0:
+        return out
+    foot = np.abs(x) <= b
+    out[foot] = tan_slope * (x[foot] + b) ** 2 / (4 * b)
+    brow = np.abs(x - run) <= b
+    out[brow] = height_m - tan_slope * (run - x[brow] + b) ** 2 / (4 * b)
+    return out
+
+
+def planar_part(x_m: np.ndarray, tan_slope: float, height_m: float, fillet_m: float = FILLET_M) -> np.ndarray:
+    """Where :func:`filleted_rise` is the plain plane (between the rounded foot and brow)."""
+    run = height_m / tan_slope
+    b = min(fillet_m, 0.25 * run)
+    x = np.asarray(x_m, dtype=float)
+    return (x > b) & (x < run - b)
 def natural_heights(cfg: StereoPathConfig, rng: np.random.Generator,
                     features: dict[str, list] | None = None) -> np.ndarray:
     """One natural relief [m] on the (n, n) grid (median 0; see the module doc).
@@ -125,7 +154,10 @@ def natural_heights(cfg: StereoPathConfig, rng: np.random.Generator,
         p = rng.uniform(-half, half, size=(3, 2))
         width = float(rng.uniform(0.8, 1.6))
         d = np.minimum(_segment_distance(xs, ys, p[0], p[1])[0], _segment_distance(xs, ys, p[1], p[2])[0])
-        big -= float(rng.uniform(0.3, 0.6)) * np.clip(1.0 - (d / width) ** 2, 0.0, 1.0)
+        # a smooth (C1) profile: the slope is zero on the axis and at the rim, so the valley meets the
+        # ground without a crease (a clipped parabola left a crease at the rim that the body check reads
+        # as a line the UGV's nose cannot cross, invisible in a stereo map)
+        big -= float(rng.uniform(0.3, 0.6)) * np.clip(1.0 - (d / width) ** 2, 0.0, 1.0) ** 2
         rec["valley"].append((d, width))
     relief = _uniform(rng, cfg.terrain_relief_m)
     h = big * (relief / (np.ptp(big) + 1e-12))
@@ -147,13 +179,14 @@ def natural_heights(cfg: StereoPathConfig, rng: np.random.Generator,
         along = (xs - c[0]) * u[0] + (ys - c[1]) * u[1]  # from the centre towards the ramp
         across = np.abs(-(xs - c[0]) * u[1] + (ys - c[1]) * u[0])
         ramp_w = float(rng.uniform(0.7, 1.1))
-        rise = np.clip(top - (along - radius * 0.8) * math.tan(slope), 0.0, top)
+        rise = filleted_rise(top / math.tan(slope) - (along - radius * 0.8), math.tan(slope), top)
         ramp = (across < ramp_w / 2) & (along > 0) & (along < radius * 0.8 + length)
         lift = np.where(inside, top, 0.0)
         lift = np.maximum(lift, np.where(ramp, rise, 0.0))
         h = h + lift
         rec["plateau"].append((inside, top))
-        sloped = (ramp & ~inside & (rise > 0) & (rise < top)).astype(np.uint8)
+        planar = planar_part(top / math.tan(slope) - (along - radius * 0.8), math.tan(slope), top)
+        sloped = (ramp & ~inside & planar).astype(np.uint8)
         rec["ramp"].append((cv2.erode(sloped, np.ones((5, 5), np.uint8)).astype(bool), slope_deg))  # no rims
 
     # mounds: truncated cones with planar flanks near the climbable slope
@@ -164,9 +197,8 @@ def natural_heights(cfg: StereoPathConfig, rng: np.random.Generator,
         height = float(rng.uniform(0.15, 0.35))
         radius = height / math.tan(slope) + float(rng.uniform(0.1, 0.4))
         r = np.hypot(xs - c[0], ys - c[1])
-        rise = (radius - r) * math.tan(slope)
-        h = h + np.clip(rise, 0.0, height)
-        rec["mound"].append(((rise > 0) & (rise < height), slope_deg))
+        h = h + filleted_rise(radius - r, math.tan(slope), height)
+        rec["mound"].append((planar_part(radius - r, math.tan(slope), height), slope_deg))
 
     # ditches narrower than the UGV is long
     for _ in range(_randint(rng, (1, 3))):

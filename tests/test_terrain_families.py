@@ -219,7 +219,7 @@ def test_dem_files_read_the_same_heights(tmp_path: Path) -> None:
 
 
 @needs_dem
-def test_dem_window_is_bilinear_rescaled_and_varies_with_seed() -> None:
+def test_dem_window_is_bilinear_area_averaged_rescaled_and_varies_with_seed() -> None:
     dem = load_elevation(str(DEM_NPY))
     n = 161
     angles, flips = [], []
@@ -238,8 +238,12 @@ def test_dem_window_is_bilinear_rescaled_and_varies_with_seed() -> None:
         spacing = math.hypot(src_r[0, 1] - src_r[0, 0], src_c[0, 1] - src_c[0, 0])
         assert abs(spacing - win.side / (n - 1)) < 1e-9
         direct = ndimage.map_coordinates(dem, [src_r.ravel(), src_c.ravel()], order=1).reshape(n, n)
-        np.testing.assert_allclose(rescale_relief(direct, relief), heights, atol=1e-9)
         np.testing.assert_allclose(bilinear(dem, src_r, src_c), direct, rtol=0, atol=1e-9)
+        # then the mean over one DEM sample's footprint (the odd k x k box nearest it, mirrored at the border)
+        k = 2 * int(math.floor((n - 1) / win.side / 2)) + 1
+        if k > 1:
+            direct = ndimage.uniform_filter(direct, size=k, mode="reflect")
+        np.testing.assert_allclose(rescale_relief(direct, relief), heights, atol=1e-6)
         angles.append(win.angle_rad)
         flips.append(win.flip)
     assert len(set(np.round(angles, 6))) == 20 and 0 < sum(flips) < 20
