@@ -18,6 +18,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Any
 
+import cv2
 import numpy as np
 
 from stereopath.control.limits import MotionLimits
@@ -27,7 +28,6 @@ from stereopath.control.pure_pursuit import PurePursuitConfig
 from stereopath.control.registry import DEFAULT_CONTROLLER, controller_accepts_seed, make_controller
 from stereopath.control.simplify import simplify_polyline
 from stereopath.control.smoothing import Trajectory, smooth_path
-from stereopath.planning.inflate import inflate_occupancy
 from stereopath.planning.problem import Features, GridMap, PlanProblem, PlanResult, TerrainMaps
 from stereopath.planning.registry import make_planner, planner_accepts_seed
 
@@ -50,6 +50,12 @@ class AgentConfig:
     controller: str = DEFAULT_CONTROLLER
     controller_options: tuple[tuple[str, Any], ...] = ()
     use_tracking_fixes: bool = True
+    # depth-aware maps: also plan around perception's vehicle (C-space) grid, SceneModel.vehicle_obstacles
+    # (PlanProblem.vehicle_map); False = the geometric grid alone, as before 0.3
+    plan_on_vehicle_map: bool = True
+    # the vehicle grid's cells grown by this before planning [m]: its C-space edge is only as sharp as the
+    # perceived heights, and the UGV tracks its path to within ~0.1 m
+    vehicle_map_margin_m: float = 0.19
     # progress checker (as Nav2's): give up when the remaining path shrank less than this in that time
     progress_min_m: float = 0.10
     progress_timeout_s: float = 8.0
@@ -65,6 +71,11 @@ class AgentConfig:
             raise ValueError(f"progress_min_m={self.progress_min_m!r} must be in (0, 10] m")
         if not (0.5 <= self.progress_timeout_s <= 600.0):
             raise ValueError(f"progress_timeout_s={self.progress_timeout_s!r} must be in [0.5, 600] s")
+        if not isinstance(self.plan_on_vehicle_map, bool):
+            raise ValueError(f"plan_on_vehicle_map={self.plan_on_vehicle_map!r} must be True or False")
+        m = self.vehicle_map_margin_m
+        if isinstance(m, bool) or not isinstance(m, (int, float)) or not (0.0 <= m <= 1.0):
+            raise ValueError(f"vehicle_map_margin_m={m!r} must be a number in [0, 1] m")
 
 
 @dataclass
@@ -76,6 +87,17 @@ class AgentStatus:
     perception_s: float = math.nan
     planning_s: float = math.nan
     smoothing_s: float = math.nan
+    # how the plan used perception's vehicle grid: "margin M m" (grown by M), "off" (the geometric grid alone)
+    vehicle_map: str = "off"
+
+
+def grow(mask: np.ndarray, margin_m: float, cell_size_m: float) -> np.ndarray:
+    """``mask`` dilated by a disc of radius ``margin_m`` (no change at 0)."""
+    r = int(round(margin_m / cell_size_m))
+    if r <= 0:
+        return mask
+    disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
+    return cv2.dilate(mask.astype(np.uint8), disc).astype(bool)
 
 
 class Agent:
@@ -136,10 +158,17 @@ class Agent:
             return status
         self.start_pose = np.array([scene.start.x_m, scene.start.y_m, scene.start.yaw_rad])
         self.goal_xy = np.array([scene.goal.x_m, scene.goal.y_m])
-        problem = self._problem(scene)
         t1 = time.perf_counter()
         planner = make_planner(cfg.planner, **self._planner_options())
-        plan = planner.plan(problem)
+        # on the vehicle map grown by its margin; where that leaves no path, without the margin, then on
+        # the geometric grid alone (a false C-space obstacle must not end the run; each try is reported)
+        margins: list[float | None] = [cfg.vehicle_map_margin_m, 0.0, None] if self._uses_vehicle_map() else [None]
+        for margin in dict.fromkeys(margins):
+            problem = self._problem(scene, margin)
+            plan = planner.plan(problem)
+            status.vehicle_map = "off" if margin is None else f"margin {margin:.2f} m"
+            if plan.success:
+                break
         status.planning_s = time.perf_counter() - t1
         self.plan = plan
         if not plan.success:
@@ -147,8 +176,8 @@ class Agent:
             return status
         grid = problem.selected_map
         assert grid is not None
-        inflated = inflate_occupancy(grid.occupied, problem.footprint_radius_m, grid.cell_size_m,
-                                     outside_occupied=True)
+        inflated = problem.blocked_cells()  # the cells the planner avoided: the footprint inflation (+ vehicle map)
+        assert inflated is not None
         t2 = time.perf_counter()
         try:
             # grid planners return staircases: drop the vertices a straight chord on free cells can skip
@@ -192,12 +221,22 @@ class Agent:
             opts["seed"] = int(cfg.seed)
         return opts
 
-    def _problem(self, scene: Any) -> PlanProblem:
+    def _uses_vehicle_map(self) -> bool:
+        return (self.config.plan_on_vehicle_map and self.config.map_kind == "depth-aware"
+                and self.scene is not None and self.scene.vehicle_obstacles is not None)
+
+    def _problem(self, scene: Any, vehicle_margin_m: float | None = None) -> PlanProblem:
+        """The planning query; ``vehicle_margin_m`` (None: none) adds the vehicle grid grown by it."""
         stereo = GridMap(np.asarray(scene.obstacles, dtype=bool), scene.grid.cell_size_m, scene.grid.origin_m)
         image = GridMap(np.asarray(scene.image_occupancy, dtype=bool), scene.grid.cell_size_m, scene.grid.origin_m)
         feats = Features(scene.features.candidates_m, scene.features.segments_m,
                          scene.features.candidate_source)
+        vehicle = None
+        if vehicle_margin_m is not None and scene.vehicle_obstacles is not None:
+            vehicle = GridMap(grow(np.asarray(scene.vehicle_obstacles, dtype=bool), vehicle_margin_m,
+                                   scene.grid.cell_size_m), scene.grid.cell_size_m, scene.grid.origin_m)
         return PlanProblem(stereo_map=stereo, image_map=image, start_xy_m=tuple(self.start_pose[:2]),
+                           vehicle_map=vehicle,
                            goal_xy_m=tuple(self.goal_xy), footprint_radius_m=float(self.ugv["footprint_radius_m"]),
                            start_yaw_rad=float(self.start_pose[2]), features=feats, map_kind=self.config.map_kind,
                            terrain=TerrainMaps.from_scene(scene))

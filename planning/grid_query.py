@@ -12,7 +12,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from stereopath.planning.inflate import inflate_occupancy
 from stereopath.planning.problem import GridMap, PlanProblem, PlanResult, failure, success
 
 
@@ -39,7 +38,8 @@ def endpoint_failure(problem: PlanProblem, grid: GridMap, blocked: np.ndarray) -
         if blocked[int(rc[0]), int(rc[1])]:
             return (
                 f"{label} {_fmt(xy)} lies inside an obstacle inflated by the footprint radius "
-                f"({problem.footprint_radius_m:.3f} m)"
+                f"({problem.footprint_radius_m:.3f} m)" + (" or a cell of the vehicle map"
+                                                          if problem.vehicle_map is not None else "")
             )
     s = grid.world_to_cell(problem.start_xy_m)
     g = grid.world_to_cell(problem.goal_xy_m)
@@ -49,7 +49,7 @@ def endpoint_failure(problem: PlanProblem, grid: GridMap, blocked: np.ndarray) -
 
 
 def prepare_grid_query(problem: PlanProblem, planner: str, elapsed_s: float) -> GridQuery | PlanResult:
-    """Inflate the selected map by the footprint radius and validate start and goal."""
+    """The selected map's blocked cells (inflated by the footprint, plus the vehicle map) and start and goal checked."""
     grid = problem.selected_map
     if grid is None:
         return failure(
@@ -57,9 +57,8 @@ def prepare_grid_query(problem: PlanProblem, planner: str, elapsed_s: float) -> 
             f"no map for map_kind={problem.map_kind!r}: problem.{problem.selected_map_field} is None",
             elapsed_s,
         )
-    blocked = inflate_occupancy(
-        grid.occupied, problem.footprint_radius_m, grid.cell_size_m, problem.outside_is_obstacle
-    )
+    blocked = problem.blocked_cells()
+    assert blocked is not None  # the selected map exists
     why = endpoint_failure(problem, grid, blocked)
     if why is not None:
         return failure(planner, why, elapsed_s)

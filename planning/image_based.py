@@ -51,7 +51,6 @@ import numpy as np
 from stereopath.planning.corner_lift import lift_corners_compiled
 from stereopath.planning.grid_corners import contour_corner_candidates
 from stereopath.planning.grid_query import endpoint_failure
-from stereopath.planning.inflate import inflate_occupancy
 from stereopath.planning.problem import GridMap, PlanProblem, PlanResult, failure, success
 from stereopath.planning.visibility import segment_end_candidates
 from stereopath.planning.visibility_search import visibility_astar
@@ -138,7 +137,7 @@ class ImageBasedPlanner:
                            time.perf_counter() - t0)
         blocked = None
         if grid is not None:
-            blocked = inflate_occupancy(grid.occupied, radius, grid.cell_size_m, problem.outside_is_obstacle)
+            blocked = problem.blocked_cells()
             why = endpoint_failure(problem, grid, blocked)
             if why is not None:
                 return failure(self.name, why, time.perf_counter() - t0)

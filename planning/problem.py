@@ -245,6 +245,12 @@ class PlanProblem:
     ``image_map`` (the paper's single-image occupancy grid).  ``outside_is_obstacle``: the area
     beyond the grid counts as occupied when obstacles are inflated, so the footprint stays on
     the mapped area.
+
+    ``vehicle_map`` (optional, depth-aware only): a configuration-space grid on the stereo map's
+    cells, True where the UGV's CENTRE cannot be at some heading (perception's vehicle rule on the
+    perceived heights, ``SceneModel.vehicle_obstacles``). Its cells already include the body, so
+    they are not inflated again: :meth:`blocked_cells` is the selected map inflated by the
+    footprint, OR this grid. The depth-blind map has no heights, so it never gets one.
     """
 
     stereo_map: GridMap | None
@@ -257,8 +263,17 @@ class PlanProblem:
     map_kind: MapKind = "depth-aware"
     outside_is_obstacle: bool = True
     terrain: TerrainMaps | None = None
+    vehicle_map: GridMap | None = None
 
     def __post_init__(self) -> None:
+        if self.vehicle_map is not None:
+            v, st = self.vehicle_map, self.stereo_map
+            if not isinstance(v, GridMap):
+                raise ValueError(f"vehicle_map must be a GridMap or None, got {type(v).__name__}")
+            if st is None or v.shape != st.shape or v.cell_size_m != st.cell_size_m or v.origin_m != st.origin_m:
+                other = "no stereo_map" if st is None else f"{st.shape} at {st.cell_size_m} m from {st.origin_m}"
+                raise ValueError("vehicle_map must lie on stereo_map's cells (same shape, cell_size_m and origin_m), "
+                                 f"got {v.shape} at {v.cell_size_m} m from {v.origin_m} against {other}")
         if self.terrain is not None and not isinstance(self.terrain, TerrainMaps):
             raise ValueError(f"terrain must be a TerrainMaps or None, got {type(self.terrain).__name__}")
         for name in ("stereo_map", "image_map"):
@@ -288,6 +303,20 @@ class PlanProblem:
     def selected_map(self) -> GridMap | None:
         """The map chosen by ``map_kind`` (may be None when perception did not provide it)."""
         return self.stereo_map if self.map_kind == "depth-aware" else self.image_map
+
+    def blocked_cells(self) -> np.ndarray | None:
+        """Cells the footprint's centre must avoid on the selected map: its obstacles inflated by
+        ``footprint_radius_m`` (``outside_is_obstacle`` as set), OR ``vehicle_map`` for the
+        depth-aware map (C-space cells, not inflated again). None without a selected map."""
+        from stereopath.planning.inflate import inflate_occupancy
+
+        grid = self.selected_map
+        if grid is None:
+            return None
+        blocked = inflate_occupancy(grid.occupied, self.footprint_radius_m, grid.cell_size_m, self.outside_is_obstacle)
+        if self.map_kind == "depth-aware" and self.vehicle_map is not None:
+            blocked = blocked | self.vehicle_map.occupied
+        return blocked
 
     @property
     def selected_map_field(self) -> str:

@@ -32,11 +32,12 @@ MAP_CHOICES = ("stereo", "image")
 #: pit, hill or box collision (BARN); ``reached_goal`` = goal reached, collisions or not.
 #: ``ladder_version``: the version of the ladder's level definitions (:mod:`stereopath.envs.ladder`;
 #: 0 = no ladder yet). The scene's measured difficulty (:data:`DIFFICULTY_FIELDS`, from the truth by
-#: :mod:`stereopath.envs.difficulty`) follows the obstacle counts.
+#: :mod:`stereopath.envs.difficulty`) follows the obstacle counts. ``vehicle_map``: how the plan used
+#: perception's vehicle (C-space) grid (``AgentStatus.vehicle_map``: "margin M m" or "off").
 METRIC_FIELDS = (
     "seed", "planner", "map", "difficulty", "ladder_version", "success", "reached_goal", "reason", "time_s",
     "path_length_m", "optimal_length_m", "barn_score", "collisions_pit", "collisions_hill", "collisions_box",
-    "perception_s", "planning_s", "smoothing_s", "tracking_rmse_m", "tracking_max_m",
+    "perception_s", "planning_s", "smoothing_s", "vehicle_map", "tracking_rmse_m", "tracking_max_m",
     "localization_rmse_m", "heading_rmse_deg", "obstacles_requested", "obstacles_placed", *DIFFICULTY_FIELDS,
     "steps", "wall_s",
 )
@@ -171,6 +172,7 @@ def _metrics(seed: int, planner: str, map_kind: str, difficulty: str, score: dic
         "collisions": {"pit": int(col["pit"]), "hill": int(col["hill"]), "box": int(col["box"])},
         "collisions_pit": int(col["pit"]), "collisions_hill": int(col["hill"]), "collisions_box": int(col["box"]),
         "perception_s": status.perception_s, "planning_s": status.planning_s, "smoothing_s": status.smoothing_s,
+        "vehicle_map": status.vehicle_map,
         "tracking_rmse_m": tracking, "tracking_max_m": tracking_max, "localization_rmse_m": loc,
         "heading_rmse_deg": heading, "steps": int(steps),
     }

@@ -265,3 +265,48 @@ def test_prm_seeds_differ_and_prm_counts_samples() -> None:
     r = make_planner("prm", seed=0, n_samples=150, k=5).plan(PlanProblem(free, None, (0.5, 3.0), (5.5, 3.0), 0.0))
     assert r.stats["samples"] == 150 and r.stats["graph_nodes"] == 152
     assert 0 < r.stats["graph_edges"] <= r.stats["edges_checked"] <= 152 * 5
+
+
+# --- the vehicle (C-space) map: blocked as given, not inflated again ------------------------------------------
+def _band_problem(gap: bool, **kw) -> PlanProblem:
+    """A C-space band across the map (column 20) with a 3-cell gap (0.3 m) in it when ``gap``: inflated
+    by the 0.2 m footprint as an ordinary obstacle, the gap would close."""
+    band = np.zeros((40, 40), dtype=bool)
+    band[:, 20] = True
+    if gap:
+        band[18:21, 20] = False
+    base = dict(stereo_map=GridMap(np.zeros((40, 40), dtype=bool), 0.1), image_map=GridMap(np.zeros((40, 40), bool), 0.1),
+                start_xy_m=(0.5, 1.9), goal_xy_m=(3.5, 1.9), footprint_radius_m=0.2,
+                features=Features(np.array([[2.0, 1.95], [1.5, 1.95], [2.5, 1.95]]), np.zeros((0, 2, 2))),
+                vehicle_map=GridMap(band, 0.1))
+    base.update(kw)
+    return PlanProblem(**base)
+
+
+@pytest.mark.parametrize("name", [n for n in all_planners() if n != "image_based_paper"])
+def test_vehicle_map_cells_are_avoided_but_not_inflated(name: str) -> None:
+    planner = build(name)
+    problem = _band_problem(gap=True)
+    blocked = problem.blocked_cells()
+    assert blocked is not None and blocked[:, 20].sum() == 37  # the band as given, its gap open
+    np.testing.assert_array_equal(
+        blocked, inflate_occupancy(problem.stereo_map.occupied, 0.2, 0.1, True) | problem.vehicle_map.occupied)
+    r = planner.plan(problem)
+    assert r.success, r.reason
+    grid = problem.stereo_map
+    assert path_is_collision_free(grid, blocked, r.waypoints_m, grid.cell_size_m / 4.0)
+    # the same band as a stereo obstacle is inflated: the gap closes and there is no path
+    as_obstacle = _band_problem(gap=True, stereo_map=problem.vehicle_map, vehicle_map=None)
+    assert not planner.plan(as_obstacle).success
+    # a closed band: no path; the depth-blind map has no heights and ignores the vehicle map
+    assert not planner.plan(_band_problem(gap=False)).success
+    assert planner.plan(_band_problem(gap=False, map_kind="depth-blind")).success
+
+
+def test_vehicle_map_must_lie_on_the_stereo_maps_cells() -> None:
+    with pytest.raises(ValueError, match="^vehicle_map must lie on stereo_map's cells"):
+        _band_problem(gap=True, vehicle_map=GridMap(np.zeros((40, 40), bool), 0.05))
+    with pytest.raises(ValueError, match="^vehicle_map must lie on stereo_map's cells.*no stereo_map"):
+        _band_problem(gap=True, stereo_map=None)
+    with pytest.raises(ValueError, match="^vehicle_map must be a GridMap"):
+        _band_problem(gap=True, vehicle_map=np.zeros((40, 40), bool))

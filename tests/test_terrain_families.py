@@ -257,7 +257,7 @@ def test_dem_scene_is_the_window_drawn_with_the_relief_drawn() -> None:
         t = generate(cfg, np.random.default_rng(seed), UGV_FOOTPRINT_RADIUS_M)
         replay = np.random.default_rng(seed)
         relief = float(replay.uniform(*cfg.terrain_relief_m))
-        heights, _ = dem_heights(load_elevation(cfg.dem_path), replay, t.shape[0], relief)
+        heights, _ = dem_heights(load_elevation(cfg.dem_path), replay, t.shape[0], relief, cfg.dem_window_samples)
         if np.array_equal(heights, t.heights_m):  # the first window was feasible
             assert abs(np.ptp(t.heights_m) - relief) < 1e-12
         else:
@@ -265,6 +265,72 @@ def test_dem_scene_is_the_window_drawn_with_the_relief_drawn() -> None:
     # the window's draw does not depend on the grid beyond its size limit
     win = draw_window(np.random.default_rng(0), (359, 367), 161)
     assert 8 <= win.side <= 160
+    # dem_window_samples bounds the side (cut to what fits the DEM at any rotation and the grid)
+    sides = [draw_window(np.random.default_rng(s), (359, 367), 161, (20.0, 30.0)).side for s in range(30)]
+    assert min(sides) >= 20 and max(sides) <= 30 and np.ptp(sides) > 5
+    assert draw_window(np.random.default_rng(0), (359, 367), 161, (400.0, 500.0)).side == 160  # the grid's bound
+    assert max(draw_window(np.random.default_rng(s), (359, 367), 161, (8.0, 48.0)).side for s in range(30)) <= 48
+    with pytest.raises(ValueError, match="^dem_window_samples="):
+        StereoPathConfig(dem_window_samples=(4.0, 48.0))
+
+
+@needs_dem
+def test_dem_windows_are_landforms_not_creases() -> None:
+    """The bilinear surface's creases along the DEM sample lines are rounded off by the area average,
+    and the default windows (8-48 samples) leave most of the arena traversable: measured, not assumed
+    (the module doc of envs/terrain_dem.py gives the figures)."""
+    from stereopath.vehicle import APPROACH, VehicleCapability, traversable
+
+    dem = load_elevation(str(DEM_NPY))
+    cap = VehicleCapability()
+    crease_cells = {"bilinear": 0, "averaged": 0}
+    for seed in range(6):
+        rng = np.random.default_rng(seed)
+        heights, win = dem_heights(dem, rng, 161, 0.5, (40.0, 48.0))
+        src_r, src_c = window_source_points(win, 161)
+        raw = rescale_relief(bilinear(dem, src_r, src_c), 0.5)
+        for name, h in (("bilinear", raw), ("averaged", heights)):
+            _, reasons = traversable(h, 0.0625, cap)
+            crease_cells[name] += int(np.count_nonzero(reasons & APPROACH))
+    assert crease_cells["averaged"] < 0.8 * crease_cells["bilinear"], crease_cells
+    cfg = _cfg("dem")
+    shares = [np.mean(~traversable(generate(cfg, np.random.default_rng(s), UGV_FOOTPRINT_RADIUS_M).heights_m,
+                                   0.0625, cap)[0]) for s in range(6)]
+    assert max(shares) < 0.15 and np.mean(shares) < 0.05, shares
+
+
+def test_ramp_and_mound_feet_are_rounded_so_the_slope_limit_decides() -> None:
+    """A mound below the climbable slope, with a sharp foot, stops the nose at its foot (the approach
+    check, ~11.7 deg at a crease); with the rounded foot of ``filleted_rise`` the UGV climbs it, and a
+    mound above the limit stays untraversable on its flank."""
+    from stereopath.envs.terrain_natural import filleted_rise, planar_part
+    from stereopath.vehicle import APPROACH, SLOPE, VehicleCapability, traversable
+
+    x = np.linspace(-1.0, 2.0, 3001)
+    tan_s = math.tan(math.radians(17.0))
+    h = filleted_rise(x, tan_s, 0.3)
+    dh = np.diff(h) / np.diff(x)
+    assert np.max(np.abs(np.diff(dh))) < 1e-3  # C1: no jump in slope
+    assert np.all(dh >= -1e-12) and np.max(dh) <= tan_s + 1e-9 and h[0] == 0 and abs(h[-1] - 0.3) < 1e-12
+    plane = planar_part(x, tan_s, 0.3)
+    np.testing.assert_allclose(h[plane], tan_s * x[plane], atol=1e-12)
+    cap = VehicleCapability()
+    ax = np.arange(121) * 0.0625 - 3.75
+    xs, ys = np.meshgrid(ax, ax)
+    r = np.hypot(xs, ys)
+    for slope_deg, climbable in ((17.0, True), (26.0, False)):
+        t = math.tan(math.radians(slope_deg))
+        sharp = np.clip((2.5 - r) * t, 0.0, 0.3)
+        round_ = filleted_rise(2.5 - r, t, 0.3)
+        flank = planar_part(2.5 - r, t, 0.3)
+        _, rs_sharp = traversable(sharp, 0.0625, cap)
+        _, rs_round = traversable(round_, 0.0625, cap)
+        foot = np.abs(r - 2.5) < 0.1
+        assert np.mean((rs_sharp[foot] & APPROACH) > 0) > 0.9  # the crease stops the nose
+        if climbable:
+            assert np.mean(rs_round[foot | flank] == 0) > 0.97
+        else:
+            assert np.mean((rs_round[flank] & SLOPE) > 0) > 0.97
 
 
 # --- user heightmaps: any elevation offset ---------------------------------------------------------------
