@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from stereopath.envs.terrain import BOX, HILL, PIT, Terrain
+from stereopath.envs.terrain import BOX, GROUND, HILL, PIT, Terrain
 from stereopath.planning.astar import astar_grid_kernel
 from stereopath.planning.theta_star import theta_star_kernel
 
@@ -80,6 +80,23 @@ class Score:
         }
 
 
+def pit_rim_heights(kind: np.ndarray, heights_m: np.ndarray) -> np.ndarray:
+    """Per cell of each 8-connected PIT region, the median height of the GROUND cells within two
+    cells of it (NaN elsewhere; a region with no ground beside it takes its own highest cell)."""
+    import cv2
+
+    out = np.full(kind.shape, np.nan)
+    pit = (kind == PIT).astype(np.uint8)
+    n, lab = cv2.connectedComponents(pit, connectivity=8)
+    ground = kind == GROUND
+    ring = np.ones((5, 5), np.uint8)
+    for k in range(1, n):
+        region = lab == k
+        near = cv2.dilate(region.astype(np.uint8), ring).astype(bool) & ground
+        out[region] = float(np.median(heights_m[near])) if near.any() else float(heights_m[region].max())
+    return out
+
+
 class Scorer:
     """Accumulates the score of one episode from the true UGV pose and box contacts."""
 
@@ -96,6 +113,7 @@ class Scorer:
         self._inside = {"pit": False, "hill": False}
         self._touching: set[str] = set()
         self._last_xy: np.ndarray | None = None
+        self._rim_z: np.ndarray | None = None  # computed on first use (pit_rim_z)
 
     def footprint_world(self, x_m: float, y_m: float, yaw_rad: float) -> np.ndarray:
         c, s = math.cos(yaw_rad), math.sin(yaw_rad)
@@ -128,6 +146,18 @@ class Scorer:
 
     def centre_kind(self, x_m: float, y_m: float) -> int:
         return int(self.terrain.kind_at(np.array([[x_m, y_m]]))[0])
+
+    def pit_rim_z(self, x_m: float, y_m: float) -> float:
+        """The ground level around the pit the point lies in: the median true height of the main
+        ground's cells within two cells of that pit region [m] (NaN outside a pit). On relief a pit
+        is judged against its own rim, not against the height the UGV started at."""
+        if self._rim_z is None:
+            self._rim_z = pit_rim_heights(self.terrain.kind, self.terrain.heights_m)
+        rc = self.terrain.world_to_cell(np.array([[x_m, y_m]]))[0]
+        rows, cols = self._rim_z.shape
+        if not (0 <= rc[0] < rows and 0 <= rc[1] < cols):
+            return math.nan
+        return float(self._rim_z[rc[0], rc[1]])
 
     @property
     def collided(self) -> bool:

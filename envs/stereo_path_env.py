@@ -23,7 +23,7 @@ from stereopath.envs.terrain import PIT, Terrain, generate
 
 #: circumscribed radius of the UGV's footprint [m] (chassis 0.40 x 0.41 m incl. wheels)
 UGV_FOOTPRINT_RADIUS_M = 0.29
-TRAPPED_SINK_M = 0.10  # [m] base sunk this far below its resting height over a pit = trapped
+TRAPPED_SINK_M = 0.10  # [m] base this far below its resting height on the pit's rim = trapped
 TIPPED_ANGLE_RAD = math.radians(60.0)
 MAX_TIME_S = 1.0e6  # upper bound of the time fields of the observation space
 
@@ -73,7 +73,8 @@ class StereoPathEnv(gym.Env):
     already paid their penalty); each part in ``info``.
 
     **Termination**: goal reached (UGV centre within ``goal_radius_m`` of the goal centre); trapped in
-    a pit (centre over a pit and sunk 10 cm); tipped over (roll or pitch above 60 deg); left the arena.
+    a pit (centre over a pit and the base 10 cm below its resting height on the pit's rim: the median
+    ground height beside that pit region, so on relief a pit is judged against its own rim); tipped over (roll or pitch above 60 deg); left the arena.
     ``info["termination"]`` names it. A pit, hill or box collision does not end the episode.
     Truncation: ``max_episode_steps`` (1200 = 60 s at 20 Hz) by Gymnasium's ``TimeLimit``. A ``step``
     after termination or truncation (or before the first ``reset``) raises
@@ -123,6 +124,11 @@ class StereoPathEnv(gym.Env):
       goal. ``step`` after the end of an episode raises ``ResetNeeded`` (it used to keep stepping and
       pay the bonus again). ``reset(seed)`` no longer depends on earlier episodes (the ground texture
       of the first episode was shown in every later one).
+    - v0 (unreleased, same id, issue 13, later): ``trapped_in_pit`` compares the base with its resting
+      height on the pit's rim, not with the height it started at (on relief a UGV driving downhill
+      past a pit cell was "trapped"); natural scenes have smooth valley rims and rounded ramp and
+      mound feet; dem windows span ``dem_window_samples`` (default 8-48) samples and are area-averaged
+      over one sample after the bilinear resampling. Blobs scenes are unchanged.
     - v0 (unreleased, same id, issue 13): the truth is vehicle-aware; ``ugv_climbable_slope_deg`` is
       21 deg (the rule's pitch and roll limit); ``optimal_length_m`` is measured on the centre's free
       space without eroding relief a second time; physics runs 50 solver iterations (no creep at zero
@@ -235,7 +241,8 @@ class StereoPathEnv(gym.Env):
         pose = sim.ugv_pose()
         self._scorer = Scorer(terrain, cfg.ugv_max_speed_mps, UGV_FOOTPRINT_RADIUS_M)
         self._scorer.start(pose[0], pose[1])
-        self._rest_z = pose[2]
+        # the base's resting height above the ground under it (trapped_in_pit compares with a pit's rim)
+        self._rest_above_ground_m = float(pose[2] - terrain.height_at(np.array([pose[:2]]))[0])
         self._dist = self._goal_distance(pose)
         self._trail = [pose[:2].copy()]
         self._done = False
@@ -484,8 +491,10 @@ class StereoPathEnv(gym.Env):
             return "goal_reached"
         if abs(pose[3]) > TIPPED_ANGLE_RAD or abs(pose[4]) > TIPPED_ANGLE_RAD:
             return "tipped_over"
-        if self._scorer.centre_kind(pose[0], pose[1]) == PIT and pose[2] < self._rest_z - TRAPPED_SINK_M:
-            return "trapped_in_pit"
+        if self._scorer.centre_kind(pose[0], pose[1]) == PIT:
+            rim_z = self._scorer.pit_rim_z(pose[0], pose[1])
+            if pose[2] < rim_z + self._rest_above_ground_m - TRAPPED_SINK_M:
+                return "trapped_in_pit"
         half = cfg.arena_size_m / 2.0
         if abs(pose[0]) > half - 0.05 or abs(pose[1]) > half - 0.05:
             return "left_arena"

@@ -365,7 +365,9 @@ class Planner(Protocol):
       (``success=False`` with a reason, see :func:`failure`), not an exception; an exception is
       an error row in a benchmark. The map to plan on is ``problem.selected_map`` (boolean,
       not inflated: keep ``problem.footprint_radius_m`` of clearance, e.g. with
-      ``stereopath.planning.inflate_occupancy``); cost-aware planners use ``problem.terrain``.
+      ``stereopath.planning.inflate_occupancy``) and, on the depth-aware map, ``problem.vehicle_map``
+      (C-space cells, avoided as they are); ``problem.blocked_cells()`` is both in one grid, what the
+      built-in grid planners search. Cost-aware planners use ``problem.terrain``.
     - Found by spec: a built-in name, an entry point in group ``stereopath.planners``, or
       ``"module:Class"`` (:mod:`stereopath.planning.registry`).
 

@@ -190,7 +190,8 @@ _FIELDS_TOGETHER = (("heightmap_path", "heightmap_cell_m", "heightmap_texture_pa
 
 
 def check_overrides(difficulty: str, overrides: dict[str, Any], option: str = "--set") -> None:
-    """Validate env config overrides against the preset, one field at a time, then together.
+    """Validate env config overrides against the preset: together first; if that fails, one field at a
+    time (to name the field), then together.
 
     Every problem is a :class:`UsageError` naming the field and what it accepts: an unknown field
     (with the list of fields), ``difficulty`` (chosen with --difficulty), a value the config rejects
@@ -200,6 +201,12 @@ def check_overrides(difficulty: str, overrides: dict[str, Any], option: str = "-
     from stereopath.envs.config import DIFFICULTIES, StereoPathConfig, preset
 
     fields = {f.name: f for f in dataclasses.fields(StereoPathConfig)}
+    if "difficulty" not in overrides and set(overrides) <= set(fields):
+        try:  # valid together: fields that need each other (e.g. image_width_px and image_height_px) pass
+            preset(difficulty, **overrides)
+            return
+        except (TypeError, ValueError):
+            pass  # find the field to name below
     for key, value in overrides.items():
         if key == "difficulty":
             raise UsageError(f"{option} difficulty: the scene preset is not a field to override; choose it with "

@@ -142,3 +142,15 @@ def test_seed_count_is_taken_from_the_ranges_before_expanding() -> None:
         bench.parse_seeds("0-9,5-14,20", max_seeds=15)
     with pytest.raises(ValueError, match=f"at most {bench.MAX_SEEDS}"):
         bench.parse_seeds("0-999999999999")  # refused without building the list
+
+
+def test_set_fields_that_need_each_other_pass_together_and_a_bad_one_is_named() -> None:
+    """Fields valid only together (a larger square image: width alone would leave the arena out of
+    view) pass as a set; a bad field in the set is still named with its range."""
+    from stereopath.episode_cmd import UsageError, check_overrides
+
+    check_overrides("default", {"image_width_px": 1600, "image_height_px": 1600})
+    with pytest.raises(UsageError, match="^--set image_height_px: "):
+        check_overrides("default", {"image_height_px": 1600})
+    with pytest.raises(UsageError, match="^--set image_width_px: image_width_px=-3 is out of range"):
+        check_overrides("default", {"image_width_px": -3, "image_height_px": 1600})

@@ -43,8 +43,9 @@ def _family(name: str) -> dict:
 
 
 #: (family, map, seed): successes of the default pipeline; depth-blind episodes that end in a pit
-SUCCESS = (("natural", "stereo", 10), ("natural", "stereo", 18), ("dem", "stereo", 2), ("dem", "stereo", 3))
-INTO_A_PIT = (("natural", "image", 14), ("dem", "image", 7))
+#: (natural seed 0: on the geometric grid alone the same pipeline enters a hill and a pit on the way)
+SUCCESS = (("natural", "stereo", 0), ("natural", "stereo", 16), ("dem", "stereo", 4), ("dem", "stereo", 6))
+INTO_A_PIT = (("natural", "image", 12), ("dem", "image", 28))
 
 
 def _episode(job: tuple[dict, str, int]) -> dict:
@@ -69,6 +70,7 @@ def test_default_pipeline_reaches_the_goal_without_collision(results: dict, job:
     assert m["success"] and m["reached_goal"], m["reason"]
     assert m["collisions_pit"] == m["collisions_hill"] == m["collisions_box"] == 0
     assert m["path_length_m"] <= 1.6 * m["optimal_length_m"]
+    assert m["vehicle_map"] == "margin 0.19 m"  # planned around perception's vehicle grid, grown by its margin
 
 
 @pytest.mark.parametrize("job", INTO_A_PIT, ids=[f"{f}-{m}-{s}" for f, m, s in INTO_A_PIT])
@@ -115,3 +117,17 @@ def test_after_a_re_initialisation_the_agent_rejoins_the_plan_from_the_new_pose(
     agent._inflated = (np.ones((101, 101), bool), agent._inflated[1])  # the pose on an inflated cell
     agent._rejoin(1.0, 0.1)
     assert agent.trajectory is before and agent.rejoins == 1  # kept the old trajectory
+
+
+def test_agent_config_checks_the_vehicle_map_fields() -> None:
+    from stereopath.control.agent import AgentConfig, grow
+
+    with pytest.raises(ValueError, match="^vehicle_map_margin_m=-0.1 must be a number in"):
+        AgentConfig(vehicle_map_margin_m=-0.1)
+    with pytest.raises(ValueError, match="^plan_on_vehicle_map=1 must be True or False"):
+        AgentConfig(plan_on_vehicle_map=1)
+    dot = np.zeros((21, 21), bool)
+    dot[10, 10] = True
+    assert grow(dot, 0.0, 0.0625) is dot
+    grown = grow(dot, 0.19, 0.0625)  # 3 cells: a disc
+    assert grown[10, 7] and grown[10, 13] and grown[7, 10] and not grown[10, 6] and not grown[7, 7]

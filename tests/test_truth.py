@@ -213,3 +213,25 @@ def test_truth_agrees_with_pybullet_on_a_small_patch_set() -> None:
         assert row["n_drives"] >= len(tvp.DRIVES[sym])
         assert row["physics"] == expect, (k, row["physics_fail"], row["failed_headings"])
         assert row["truth_map"] == row["physics"], (k, row["reasons_map"], row["physics_fail"])
+
+
+def test_a_pit_is_judged_against_its_own_rim() -> None:
+    """``trapped_in_pit`` compares the base with its resting height on the pit's rim: each pit region's
+    rim level is the median height of the ground beside it, whatever height the UGV started at."""
+    from stereopath.envs.scoring import pit_rim_heights
+    from stereopath.envs.truth import GROUND, PIT
+
+    kind = np.full((40, 40), GROUND, np.uint8)
+    heights = np.tile(np.linspace(0.0, 0.78, 40), (40, 1))  # a slope along the columns
+    kind[10:14, 5:9] = PIT  # low on the slope
+    kind[25:29, 30:34] = PIT  # high on it
+    heights[10:14, 5:9] -= 0.3
+    heights[25:29, 30:34] -= 0.3
+    rim = pit_rim_heights(kind, heights)
+    assert np.isnan(rim[kind == GROUND]).all()
+    low, high = rim[11, 6], rim[26, 31]
+    assert np.all(rim[10:14, 5:9] == low) and np.all(rim[25:29, 30:34] == high)
+    assert abs(low - np.median(heights[8:16, 3:11][kind[8:16, 3:11] == GROUND])) < 1e-12
+    assert 0.05 < low < 0.20 and 0.55 < high < 0.70  # each at its own place on the slope
+    lone = np.full((5, 5), PIT, np.uint8)  # no ground beside it: its own highest cell
+    assert pit_rim_heights(lone, np.arange(25.0).reshape(5, 5))[2, 2] == 24.0
