@@ -74,7 +74,8 @@ class StereoPathEnv(gym.Env):
 
     **Termination**: goal reached (UGV centre within ``goal_radius_m`` of the goal centre); trapped in
     a pit (centre over a pit and the base 10 cm below its resting height on the pit's rim: the median
-    ground height beside that pit region, so on relief a pit is judged against its own rim); tipped over (roll or pitch above 60 deg); left the arena.
+    ground height beside that pit region, so on relief a pit is judged against its own rim); tipped
+    over (roll or pitch above 60 deg); left the arena.
     ``info["termination"]`` names it. A pit, hill or box collision does not end the episode.
     Truncation: ``max_episode_steps`` (1200 = 60 s at 20 Hz) by Gymnasium's ``TimeLimit``. A ``step``
     after termination or truncation (or before the first ``reset``) raises

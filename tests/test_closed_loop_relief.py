@@ -2,8 +2,8 @@
 
 The full runs are committed results (``docs/results/natural/``, ``docs/results/dem/``; README
 "Closed loop on natural relief and DEM windows"). Here: seeds the default pipeline (image_based on the
-stereo map, pure pursuit) passes in every run so far, and one depth-blind episode per family that
-drives into a pit, whose entry the score must count -- checked against the driven trace over the
+stereo map, pure pursuit) passes in every run so far, and one episode per family that drives into a
+pit, whose entry the score must count -- checked against the driven trace over the
 truth's own kind map.
 """
 
@@ -42,10 +42,11 @@ def _family(name: str) -> dict:
     return {"terrain": "dem", "dem_path": str(path)}
 
 
-#: (family, map, seed): successes of the default pipeline; depth-blind episodes that end in a pit
+#: (family, map, seed): successes of the default pipeline; episodes that end in a pit (a pit cell the
+#: stereo map misses on natural seed 14, a pit the depth-blind map cannot see on dem seed 28)
 #: (natural seed 0: on the geometric grid alone the same pipeline enters a hill and a pit on the way)
 SUCCESS = (("natural", "stereo", 0), ("natural", "stereo", 16), ("dem", "stereo", 4), ("dem", "stereo", 6))
-INTO_A_PIT = (("natural", "image", 12), ("dem", "image", 28))
+INTO_A_PIT = (("natural", "stereo", 14), ("dem", "image", 28))
 
 
 def _episode(job: tuple[dict, str, int]) -> dict:
@@ -74,7 +75,7 @@ def test_default_pipeline_reaches_the_goal_without_collision(results: dict, job:
 
 
 @pytest.mark.parametrize("job", INTO_A_PIT, ids=[f"{f}-{m}-{s}" for f, m, s in INTO_A_PIT])
-def test_a_depth_blind_drive_into_a_pit_is_counted(results: dict, job: tuple[str, str, int]) -> None:
+def test_a_drive_into_a_pit_is_counted(results: dict, job: tuple[str, str, int]) -> None:
     m = results[job]
     family, _, seed = job
     assert not m["success"] and not m["reached_goal"]

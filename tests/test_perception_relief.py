@@ -204,14 +204,14 @@ def test_overlay_draws_at_the_perceived_height(scenes: dict) -> None:
 
 # --- the vehicle-aware truth on the natural and dem families (issue 13 item 5) ----------------------------
 FAMILY_SEEDS = {"natural": (0, 1, 2, 3), "dem": (0, 1, 2, 3)}
-# what the C-space grid reaches, pooled over these seeds against Terrain.kind (recall / precision measured: natural
-# 0.768 / 0.781, dem 0.479 / 0.374; README "Perception on natural relief"): the issue's target (0.95 / 0.85) is not
-# (recall, precision) floors of the C-space grid and its least recall gain over the geometric grid, measured
-# with the 21 deg capability (natural 0.672 / 0.799 against 0.093, dem 0.144 / 0.502 against 0.051; at
-# 15 deg dem read 0.48 / 0.37): regression floors, far below the issue's 0.95 / 0.85 (README "Perception
-# on natural relief")
-VEHICLE_GRID_FLOOR = {"natural": (0.65, 0.77), "dem": (0.13, 0.48)}
-VEHICLE_GRID_GAIN = {"natural": 0.5, "dem": 0.08}
+# (recall, precision) floors of the C-space grid pooled over these seeds against Terrain.kind, and its least
+# recall gain over the geometric grid: regression floors, far below the issue's 0.95 / 0.85 (README "Perception
+# on natural relief"). Measured on the smoothed natural relief and the 8-48 sample dem windows: natural 0.722 /
+# 0.783 against the geometric grid's 0.103; dem 0.823 / 0.124 against 0.766 (the dem truth's obstacles are now
+# mostly the rocks, which both grids find; the C-space grid's false cells are the rocks' C-space, which the truth
+# scores by contact instead: precision 0.328 against kind + the boxes' C-space)
+VEHICLE_GRID_FLOOR = {"natural": (0.70, 0.76), "dem": (0.78, 0.10)}
+VEHICLE_GRID_GAIN = {"natural": 0.5, "dem": 0.03}
 
 
 @pytest.fixture(scope="module")

@@ -275,7 +275,8 @@ def _band_problem(gap: bool, **kw) -> PlanProblem:
     band[:, 20] = True
     if gap:
         band[18:21, 20] = False
-    base = dict(stereo_map=GridMap(np.zeros((40, 40), dtype=bool), 0.1), image_map=GridMap(np.zeros((40, 40), bool), 0.1),
+    free = np.zeros((40, 40), dtype=bool)
+    base = dict(stereo_map=GridMap(free, 0.1), image_map=GridMap(free, 0.1),
                 start_xy_m=(0.5, 1.9), goal_xy_m=(3.5, 1.9), footprint_radius_m=0.2,
                 features=Features(np.array([[2.0, 1.95], [1.5, 1.95], [2.5, 1.95]]), np.zeros((0, 2, 2))),
                 vehicle_map=GridMap(band, 0.1))
