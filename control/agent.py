@@ -28,6 +28,8 @@ from stereopath.control.pure_pursuit import PurePursuitConfig
 from stereopath.control.registry import DEFAULT_CONTROLLER, controller_accepts_seed, make_controller
 from stereopath.control.simplify import simplify_polyline
 from stereopath.control.smoothing import Trajectory, smooth_path
+from stereopath.planning.inflate import inflate_occupancy
+from stereopath.planning.path_check import path_is_collision_free
 from stereopath.planning.problem import Features, GridMap, PlanProblem, PlanResult, TerrainMaps
 from stereopath.planning.registry import make_planner, planner_accepts_seed
 
@@ -148,8 +150,10 @@ class Agent:
             status.perception_s = time.perf_counter() - t0
             status.reason = f"perception_failed: {err}"
             return status
-        status.perception_s = time.perf_counter() - t0
         self.scene = scene
+        if self._uses_vehicle_map():  # perception's vehicle grid (computed on first use) is perception's time
+            _ = scene.vehicle_obstacles
+        status.perception_s = time.perf_counter() - t0
         if scene.start is None:
             status.reason = f"perception_failed: {scene.start_error or MarkerNotFoundError.__name__}"
             return status
@@ -178,6 +182,12 @@ class Agent:
         assert grid is not None
         inflated = problem.blocked_cells()  # the cells the planner avoided: the footprint inflation (+ vehicle map)
         assert inflated is not None
+        if problem.vehicle_map is not None and not path_is_collision_free(grid, inflated, plan.waypoints_m,
+                                                                          grid.cell_size_m / 4.0):
+            # a planner that ignores PlanProblem.vehicle_map (an outside planner): smooth on its own map
+            inflated = inflate_occupancy(grid.occupied, problem.footprint_radius_m, grid.cell_size_m,
+                                         outside_occupied=problem.outside_is_obstacle)
+            status.vehicle_map += " (ignored by the planner)"
         t2 = time.perf_counter()
         try:
             # grid planners return staircases: drop the vertices a straight chord on free cells can skip

@@ -58,6 +58,7 @@ class EpisodeRecord:
     v_cmd: list[float] = field(default_factory=list)
     w_cmd: list[float] = field(default_factory=list)
     frames: list[np.ndarray] = field(default_factory=list)
+    final_true_xy: np.ndarray | None = None  # the true centre after the last step (true_xy holds those before)
 
 
 def run_episode(seed: int, planner: str = "image_based", map_kind: str = "stereo", difficulty: str = "default",
@@ -129,6 +130,8 @@ def run_episode(seed: int, planner: str = "image_based", map_kind: str = "stereo
                 if agent.gave_up is not None:
                     reason = agent.gave_up
                     break
+        if steps:
+            rec.final_true_xy = unwrapped.ground_truth().ugv_pose[:2].copy()
         metrics = _metrics(seed, planner, map_kind, difficulty, score, reason, agent, status, rec, steps)
         # how many obstacles the scene holds against how many its config drew (a crowded arena holds fewer)
         counts = reset_info.get("obstacles") or {}

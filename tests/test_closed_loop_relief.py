@@ -52,7 +52,8 @@ INTO_A_PIT = (("natural", "stereo", 14), ("dem", "image", 28))
 def _episode(job: tuple[dict, str, int]) -> dict:
     kw, map_kind, seed = job
     metrics, rec = run_episode(seed, "image_based", map_kind, env_kwargs=kw)
-    metrics["_true_xy"] = np.array(rec.true_xy).reshape(-1, 2)
+    trace = [*rec.true_xy, *([rec.final_true_xy] if rec.final_true_xy is not None else [])]
+    metrics["_true_xy"] = np.array(trace).reshape(-1, 2)
     return metrics
 
 
@@ -80,8 +81,8 @@ def test_a_drive_into_a_pit_is_counted(results: dict, job: tuple[str, str, int])
     family, _, seed = job
     assert not m["success"] and not m["reached_goal"]
     assert m["collisions_pit"] >= 1 and m["reason"] == "trapped_in_pit"
-    # independently: the driven trace (the true centre before each control step; the step that ends
-    # in the pit is not in it) enters a hill or pit cell of the truth at least as often as counted
+    # independently: the driven trace (the true centre before each control step, and after the last one)
+    # enters a hill or pit cell of the truth at least as often as counted
     env = gym.make("StereoPath-v0", **_family(family))
     try:
         env.reset(seed=seed)

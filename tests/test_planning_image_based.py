@@ -254,7 +254,9 @@ def test_compiled_pipeline_plans_exactly_like_the_reference_pipeline(monkeypatch
         return out
 
     fast = plans()
-    monkeypatch.setattr(ib, "inflate_occupancy", inflate_occupancy_rectangles)
+    import stereopath.planning.inflate as inflate_mod
+
+    monkeypatch.setattr(inflate_mod, "inflate_occupancy", inflate_occupancy_rectangles)  # PlanProblem.blocked_cells
     monkeypatch.setattr(ib, "lift_corners_compiled", lift_corners)
     assert plans() == fast
     assert sum(p[0] for p in fast) > 10

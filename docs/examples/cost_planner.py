@@ -8,8 +8,9 @@ Run it from this folder (the current directory is importable, as with ``python -
 The planner protocol (``stereopath.planning.problem.Planner``): a class built from keyword options
 with a ``name`` and ``plan(problem: PlanProblem) -> PlanResult``. This one uses only the public API:
 
-- ``problem.selected_map`` (boolean, True = not traversable) inflated by the UGV's footprint with
-  ``stereopath.planning.inflate_occupancy``, so the robot's disc keeps clear of obstacles;
+- ``problem.blocked_cells()``: ``problem.selected_map`` (boolean, True = not traversable) inflated by
+  the UGV's footprint, so the robot's disc keeps clear of obstacles, plus on the depth-aware map
+  perception's C-space ``problem.vehicle_map`` (cells the UGV's centre must avoid, not inflated again);
 - ``problem.terrain.cost`` (perception's traversal cost per metre: 1 on flat ground, up to 5 at
   the traversability limit, inf on obstacles) on the depth-aware map; on the depth-blind map the
   paper's single-image grid has no terrain to weigh, so every free cell costs 1;
@@ -33,7 +34,7 @@ import time
 
 import numpy as np
 
-from stereopath.planning import PlanProblem, PlanResult, inflate_occupancy
+from stereopath.planning import PlanProblem, PlanResult
 from stereopath.planning.problem import failure, success
 
 _MOVES = [(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)]
@@ -57,8 +58,8 @@ class CostGridPlanner:
         grid = problem.selected_map
         if grid is None:
             return failure(self.name, f"no_map: {problem.selected_map_field} is missing", time.perf_counter() - t0)
-        blocked = inflate_occupancy(grid.occupied, problem.footprint_radius_m, grid.cell_size_m,
-                                    outside_occupied=problem.outside_is_obstacle)
+        # the map inflated by the footprint, plus (depth-aware) perception's C-space vehicle map as it is
+        blocked = problem.blocked_cells()
         cost = np.ones(grid.shape, np.float64)
         if problem.map_kind == "depth-aware" and problem.terrain is not None:
             if problem.terrain.shape != grid.shape:
