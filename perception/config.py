@@ -37,7 +37,7 @@ class UGVSpec:
     footprint_radius_m: float = 0.29
     length_m: float = 0.40
     width_m: float = 0.32
-    climbable_slope_deg: float = 15.0
+    climbable_slope_deg: float = 21.0  # the env's ugv_climbable_slope_deg (measured in PyBullet: README)
     climbable_step_m: float = 0.04
     marker_id: int = 0
     marker_dictionary: str = "DICT_4X4_50"

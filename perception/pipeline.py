@@ -999,7 +999,7 @@ def _perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any
         obstacles &= ~grid.disc_mask((start.x_m, start.y_m), clear_r)
     if goal is not None:
         obstacles &= ~grid.disc_mask((goal.x_m, goal.y_m), goal.radius_m + rim_reach)
-    # the vehicle-aware grid is computed on first use (SceneModel.vehicle_obstacles): no planner reads it
+    # the vehicle-aware grid is computed on first use (SceneModel.vehicle_obstacles; the agent reads it to plan)
     vehicle_fn = functools.partial(_vehicle_grid, hm, tmap, obstacles.copy(), start, goal, grid, cfg, ground_px_m,
                                    clear_r, rim_reach)
     t = tick("pose", t)

@@ -163,8 +163,9 @@ class SceneModel:
         """The vehicle-aware obstacle grid: a C-space map of the UGV's centre, the UGV's own rule
         (:func:`stereopath.vehicle.traversable`) on the perceived heights (perception/vehicle_map.py);
         True = the UGV centred here cannot stand or drive at some heading. Reported beside ``obstacles``
-        (what the planners inflate) and not planned on; computed on first use (median 30 ms on this host), so perceive()
-        does not pay for it. None when ``MapParams.vehicle_map`` is off or there is no height map."""
+        (what the planners inflate); the agent plans around it (``PlanProblem.vehicle_map``). Computed on
+        first use (median 30 ms on this host), so perceive() does not pay for it. None when
+        ``MapParams.vehicle_map`` is off or there is no height map."""
         return self.vehicle_grid_fn() if self.vehicle_grid_fn is not None else None
 
     @property

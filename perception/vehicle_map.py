@@ -22,14 +22,15 @@ Measured (``benchmarks/perception_relief.py``, README "Perception on natural rel
 far more sensitive than the map is accurate. Its pitch comes from three contacts 0.15 m apart
 (axle to caster) and its body check from a 4 cm clearance 0.2 m ahead of the axle, while the
 perceived heights carry ~2 cm of error correlated over ~0.2 m; many truth obstacles of the
-natural and dem families lie within a degree or a centimetre of a limit (on a DEM window, the
-creases of the bilinear resampling trip the approach check at 12-15 deg). Without the Gaussian the
+natural and dem families lie within a degree or a centimetre of a limit (at the chassis' scale:
+steps of rough patches, narrow ditches, the nose's approach check at creases). Without the Gaussian the
 rule marks the noise (precision 0.10-0.33); with it, this filter run on the TRUE surface (the
 benchmark's ``--oracle``) keeps no more of the truth's obstacle cells than on the perceived one (recall
 0.68 natural, 0.42 dem): a map this noisy cannot resolve the rule cell by cell.
 
-The grid is a C-space map; it is reported beside the geometric grid (``SceneModel.obstacles``,
-which the planners inflate by the footprint) and not used by the planners.
+The grid is a C-space map, reported beside the geometric grid (``SceneModel.obstacles``, which the
+planners inflate by the footprint); the agent hands it to the planners grown by a margin as
+``PlanProblem.vehicle_map``, whose cells are avoided as they are (not inflated again).
 """
 
 from __future__ import annotations
