@@ -53,10 +53,11 @@ class AgentConfig:
     controller_options: tuple[tuple[str, Any], ...] = ()
     use_tracking_fixes: bool = True
     # depth-aware maps: also plan around perception's vehicle (C-space) grid, SceneModel.vehicle_obstacles
-    # (PlanProblem.vehicle_map); False = the geometric grid alone, as before 0.3
+    # (PlanProblem.vehicle_map); False = the geometric grid alone, as before this field existed
     plan_on_vehicle_map: bool = True
     # the vehicle grid's cells grown by this before planning [m]: its C-space edge is only as sharp as the
-    # perceived heights, and the UGV tracks its path to within ~0.1 m
+    # smoothed perceived heights (chosen on natural seeds 0-19 among 0-0.25 m, README "Closed loop on
+    # natural relief and DEM windows")
     vehicle_map_margin_m: float = 0.19
     # progress checker (as Nav2's): give up when the remaining path shrank less than this in that time
     progress_min_m: float = 0.10
