@@ -226,16 +226,22 @@ def draw_overlay(rec: EpisodeRecord) -> np.ndarray:
         p = on_ground(xy)
         cv2.polylines(img, [np.round(p).astype(np.int32).reshape(-1, 1, 2)], False, color, thick, cv2.LINE_AA)
 
-    if scene is not None:  # what stereo found not traversable (hills, pits, boxes), as outlines
-        occ = np.asarray(scene.obstacles, dtype=np.uint8)
-        contours, _ = cv2.findContours(occ, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    def outlines(mask: np.ndarray, color: tuple[int, int, int]) -> None:
+        contours, _ = cv2.findContours(np.asarray(mask, dtype=np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
         ox, oy = scene.grid.origin_m
         cell = scene.grid.cell_size_m
         for cnt in contours:
             c = cnt.reshape(-1, 2).astype(float)
-            xy = np.c_[ox + c[:, 0] * cell, oy + c[:, 1] * cell]
-            p = on_ground(xy)
-            cv2.polylines(img, [np.round(p).astype(np.int32).reshape(-1, 1, 2)], True, (0, 165, 255), 1, cv2.LINE_AA)
+            p = on_ground(np.c_[ox + c[:, 0] * cell, oy + c[:, 1] * cell])
+            cv2.polylines(img, [np.round(p).astype(np.int32).reshape(-1, 1, 2)], True, color, 1, cv2.LINE_AA)
+
+    legend = [("stereo obstacles", (0, 165, 255))]
+    if scene is not None:  # what stereo found not traversable (hills, pits, boxes), as outlines
+        vehicle_used = agent.status is not None and agent.status.vehicle_map.startswith("margin")
+        if vehicle_used and scene.vehicle_obstacles is not None:  # the C-space grid the plan went around
+            outlines(scene.vehicle_obstacles, (200, 60, 200))
+            legend.append(("vehicle grid (C-space)", (200, 60, 200)))
+        outlines(scene.obstacles, (0, 165, 255))
     if agent.plan is not None and agent.plan.success:
         poly(agent.plan.waypoints_m, (255, 120, 0), 2)
         for q in on_ground(agent.plan.waypoints_m):
@@ -250,9 +256,8 @@ def draw_overlay(rec: EpisodeRecord) -> np.ndarray:
     if agent.goal_xy is not None:
         g = on_ground(agent.goal_xy)[0]
         cv2.circle(img, (int(round(g[0])), int(round(g[1]))), 5, (255, 0, 255), 2)
-    legend = [("stereo obstacles", (0, 165, 255)), ("plan", (255, 120, 0)), ("trajectory", (255, 255, 0)),
-              ("driven", (0, 0, 255)),
-              ("image corners +", (0, 200, 0)), ("disparity corners *", (0, 0, 255))]
+    legend += [("plan", (255, 120, 0)), ("trajectory", (255, 255, 0)), ("driven", (0, 0, 255)),
+               ("image corners +", (0, 200, 0)), ("disparity corners *", (0, 0, 255))]
     for i, (text, color) in enumerate(legend):
         cv2.putText(img, text, (8, 18 + 16 * i), cv2.FONT_HERSHEY_SIMPLEX, 0.45, color, 1, cv2.LINE_AA)
     return img
