@@ -6,6 +6,7 @@ to score the run and to draw the driven trace. The agent it drives never sees an
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import time
@@ -65,8 +66,12 @@ def run_episode(seed: int, planner: str = "image_based", map_kind: str = "stereo
                 env_kwargs: dict[str, Any] | None = None, video: bool = False,
                 progress: Callable[[float, str], None] | None = None,
                 track_true_pose: bool = False,
-                controller: str = DEFAULT_CONTROLLER) -> tuple[dict[str, Any], EpisodeRecord]:
+                controller: str = DEFAULT_CONTROLLER,
+                agent_options: dict[str, Any] | None = None) -> tuple[dict[str, Any], EpisodeRecord]:
     """Run one episode; returns the metrics dict and the record for pictures.
+
+    ``agent_options``: further :class:`~stereopath.control.agent.AgentConfig` fields (e.g.
+    ``{"plan_on_vehicle_map": False}`` or ``{"vehicle_map_margin_m": 0.1}``; evaluation and ablations).
 
     ``planner`` / ``controller``: specs, a built-in name, an entry point or ``"module:Class"``
     (see :mod:`stereopath.plugins`). ``track_true_pose`` (evaluation of the controller alone) feeds
@@ -74,6 +79,12 @@ def run_episode(seed: int, planner: str = "image_based", map_kind: str = "stereo
     """
     if map_kind not in MAP_CHOICES:
         raise ValueError(f"map_kind={map_kind!r} must be one of {MAP_CHOICES}")
+    own = {"planner", "map_kind", "seed", "controller"}  # set from run_episode's own arguments
+    allowed = sorted(f.name for f in dataclasses.fields(AgentConfig) if f.name not in own)
+    for key in agent_options or {}:
+        if key not in allowed:
+            raise ValueError(f"agent_options: {key!r} is not an AgentConfig field it may set; allowed: "
+                             + ", ".join(allowed))
     wall0 = time.perf_counter()
     kwargs = dict(env_kwargs or {})
     # the survey pair once, in reset's info, not copied into every step's observation (2 x 1.9 MB a
@@ -91,7 +102,7 @@ def run_episode(seed: int, planner: str = "image_based", map_kind: str = "stereo
                                            footprint_radius_m=float(ugv["footprint_radius_m"]),
                                            climbable_slope_deg=float(ugv["climbable_slope_deg"])).as_dict()
         agent = Agent(AgentConfig(planner=planner, map_kind="depth-aware" if map_kind == "stereo" else "depth-blind",
-                                  seed=seed, controller=controller), ugv)
+                                  seed=seed, controller=controller, **(agent_options or {})), ugv)
         status = agent.reset(obs, info)
         survey = obs if "left" in obs else info["survey"]  # survey_in_observation=False: in reset's info
         rec = EpisodeRecord(left=survey["left"], calibration=info["calibration"], agent=agent)

@@ -133,3 +133,13 @@ def test_agent_config_checks_the_vehicle_map_fields() -> None:
     assert grow(dot, 0.0, 0.0625) is dot
     grown = grow(dot, 0.19, 0.0625)  # 3 cells: a disc
     assert grown[10, 7] and grown[10, 13] and grown[7, 10] and not grown[10, 6] and not grown[7, 7]
+
+
+def test_run_episode_takes_agent_options_and_names_a_bad_one() -> None:
+    with pytest.raises(ValueError, match="^agent_options: 'margin' is not an AgentConfig field.*vehicle_map_margin_m"):
+        run_episode(0, agent_options={"margin": 0.1})
+    with pytest.raises(ValueError, match="^agent_options: 'seed' is not"):  # run_episode's own argument
+        run_episode(0, agent_options={"seed": 3})
+    small = {"image_width_px": 320, "image_height_px": 320, "tracking_roi_px": 128}
+    m, _ = run_episode(0, env_kwargs=small, agent_options={"plan_on_vehicle_map": False})
+    assert m["vehicle_map"] == "off"
