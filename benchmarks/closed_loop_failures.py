@@ -26,6 +26,7 @@ import stereopath  # noqa: F401  (registers StereoPath-v0)
 from stereopath.bench import parse_seeds
 from stereopath.envs.terrain import HILL, PIT
 from stereopath.episode import run_episode
+from stereopath.episode_cmd import UsageError, add_terrain_options, terrain_overrides
 from stereopath.vehicle import REASON_NAMES, VehicleCapability, traversable
 
 
@@ -35,17 +36,17 @@ def _names(bits: int) -> str:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--terrain", choices=("blobs", "natural", "dem"), default="natural")
-    ap.add_argument("--dem", default=None, help="the DEM file (terrain dem)")
+    add_terrain_options(ap)  # --terrain (here default natural), --dem, --heightmap ...: as in the CLI
     ap.add_argument("--map", choices=("stereo", "image"), default="stereo")
     ap.add_argument("--planner", default="image_based")
     ap.add_argument("--seeds", default="0-9", help="e.g. 0-19 or 1,4,7")
     args = ap.parse_args()
-    kw: dict = {"terrain": args.terrain}
-    if args.terrain == "dem":
-        if args.dem is None:
-            ap.error("--terrain dem needs --dem FILE")
-        kw["dem_path"] = args.dem
+    if args.terrain is None and args.dem is None and args.heightmap is None:
+        args.terrain = "natural"
+    try:
+        kw: dict = terrain_overrides(args, {}, "default")
+    except UsageError as err:
+        ap.error(str(err))
     by_reason: collections.Counter[str] = collections.Counter()
     by_seen: collections.Counter[str] = collections.Counter()
     for seed in parse_seeds(args.seeds):

@@ -23,6 +23,7 @@ from concurrent.futures import ProcessPoolExecutor
 from multiprocessing import get_context
 
 from stereopath.bench import parse_seeds
+from stereopath.episode_cmd import UsageError, add_terrain_options, terrain_overrides
 
 
 def _run(job: tuple[int, dict, dict]) -> dict:
@@ -35,17 +36,17 @@ def _run(job: tuple[int, dict, dict]) -> dict:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--terrain", choices=("blobs", "natural", "dem"), default="natural")
-    ap.add_argument("--dem", default=None, help="the DEM file (terrain dem)")
+    add_terrain_options(ap)  # --terrain (here default natural), --dem, --heightmap ...: as in the CLI
     ap.add_argument("--seeds", default="0-19")
     ap.add_argument("--margins", default="0.19", help="vehicle grid margins [m], comma-separated")
     ap.add_argument("--workers", type=int, default=2)
     args = ap.parse_args()
-    env_kwargs: dict = {"terrain": args.terrain}
-    if args.terrain == "dem":
-        if args.dem is None:
-            ap.error("--terrain dem needs --dem FILE")
-        env_kwargs["dem_path"] = args.dem
+    if args.terrain is None and args.dem is None and args.heightmap is None:
+        args.terrain = "natural"
+    try:
+        env_kwargs: dict = terrain_overrides(args, {}, "default")
+    except UsageError as err:
+        ap.error(str(err))
     try:
         margins = [float(m) for m in args.margins.split(",") if m.strip()]
     except ValueError:
@@ -59,7 +60,7 @@ def main() -> int:
     rows: dict[str, list[dict]] = collections.defaultdict(list)
     for (name, _), m in zip(jobs, results, strict=True):
         rows[name].append(m)
-    print(f"{args.terrain}, seeds {args.seeds}, image_based on the stereo map")
+    print(f"{env_kwargs.get('terrain', 'heightmap')}, seeds {args.seeds}, image_based on the stereo map")
     print(f"{'setting':16s} {'success':>8s} {'collided':>9s} {'no plan':>8s}  maps used")
     for name, ms in rows.items():
         ok = sum(bool(m["success"]) for m in ms)

@@ -152,8 +152,7 @@ class Agent:
             status.reason = f"perception_failed: {err}"
             return status
         self.scene = scene
-        if self._uses_vehicle_map():  # perception's vehicle grid (computed on first use) is perception's time
-            _ = scene.vehicle_obstacles
+        uses_vehicle = self._uses_vehicle_map()  # computes perception's vehicle grid (first use): perception's time
         status.perception_s = time.perf_counter() - t0
         if scene.start is None:
             status.reason = f"perception_failed: {scene.start_error or MarkerNotFoundError.__name__}"
@@ -167,7 +166,7 @@ class Agent:
         planner = make_planner(cfg.planner, **self._planner_options())
         # on the vehicle map grown by its margin; where that leaves no path, without the margin, then on
         # the geometric grid alone (a false C-space obstacle must not end the run; each try is reported)
-        margins: list[float | None] = [cfg.vehicle_map_margin_m, 0.0, None] if self._uses_vehicle_map() else [None]
+        margins: list[float | None] = [cfg.vehicle_map_margin_m, 0.0, None] if uses_vehicle else [None]
         for margin in dict.fromkeys(margins):
             problem = self._problem(scene, margin)
             plan = planner.plan(problem)

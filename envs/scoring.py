@@ -22,6 +22,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+import cv2
 import numpy as np
 
 from stereopath.envs.terrain import BOX, GROUND, HILL, PIT, Terrain
@@ -83,8 +84,6 @@ class Score:
 def pit_rim_heights(kind: np.ndarray, heights_m: np.ndarray) -> np.ndarray:
     """Per cell of each 8-connected PIT region, the median height of the GROUND cells within two
     cells of it (NaN elsewhere; a region with no ground beside it takes its own highest cell)."""
-    import cv2
-
     out = np.full(kind.shape, np.nan)
     pit = (kind == PIT).astype(np.uint8)
     n, lab = cv2.connectedComponents(pit, connectivity=8)

@@ -20,7 +20,7 @@ import math
 import cv2
 import numpy as np
 
-from stereopath.vehicle import UGV, VehicleCapability, traversable
+from stereopath.vehicle import UGV, VehicleCapability, step_map, traversable
 
 GROUND, HILL, PIT = 0, 1, 2
 REACH_M = math.hypot(UGV.chassis_length_m / 2, UGV.chassis_width_m / 2)
@@ -64,12 +64,5 @@ def shape_kind_map(heights_m: np.ndarray, cell_size_m: float, climbable_slope_de
     h = np.asarray(heights_m, dtype=float)
     gy, gx = np.gradient(h, cell_size_m)
     slope = np.degrees(np.arctan(np.hypot(gx, gy)))
-    step = np.zeros_like(h)
-    dr = np.abs(np.diff(h, axis=0))
-    dc = np.abs(np.diff(h, axis=1))
-    step[:-1, :] = np.maximum(step[:-1, :], dr)
-    step[1:, :] = np.maximum(step[1:, :], dr)
-    step[:, :-1] = np.maximum(step[:, :-1], dc)
-    step[:, 1:] = np.maximum(step[:, 1:], dc)
-    obstacle = (slope > climbable_slope_deg) | (step > climbable_step_m)
+    obstacle = (slope > climbable_slope_deg) | (step_map(h) > climbable_step_m)
     return _label(h, _main_ground(obstacle), cell_size_m, by_reach=False)

@@ -424,6 +424,19 @@ def _disparity_features(combined: np.ndarray, roi4: tuple[int, int, int, int], d
     return dsmooth, dvalid_s, disp_corners, disp_edges_w, depth, time.perf_counter() - t0
 
 
+def _stereo_flags(valid_fraction: float, med_res: float, epi: Any, cfg: PerceptionConfig) -> list[str]:
+    """The reliability flags of the stereo match itself: too few valid disparities, a high matching
+    residual, a vertical epipolar misalignment (corrected or not)."""
+    flags: list[str] = []
+    if valid_fraction < cfg.min_valid_fraction:
+        flags.append("low_valid_disparity")
+    if math.isfinite(med_res) and med_res > cfg.max_residual_ratio:
+        flags.append("high_matching_residual")
+    if epi is not None and math.isfinite(epi.median_abs_dv_px) and epi.median_abs_dv_px > cfg.max_epipolar_error_px:
+        flags.append("epipolar_misaligned" + ("_corrected" if epi.corrected else ""))
+    return flags
+
+
 def _depth_image(combined: np.ndarray, roi4: tuple[int, int, int, int], focal_baseline: float, doffs_px: float
                  ) -> np.ndarray:
     """Depth [m] Z = f B / (d + doffs), float32, NaN outside the window ``roi4`` and where d + doffs <= 0."""
@@ -1067,13 +1080,7 @@ def _perceive(left: np.ndarray, right: np.ndarray, calibration: Mapping[str, Any
     t = tick("features_lines", t)
 
     # reliability -------------------------------------------------------------------------------------
-    flags: list[str] = []
-    if valid_fraction < cfg.min_valid_fraction:
-        flags.append("low_valid_disparity")
-    if math.isfinite(med_res) and med_res > cfg.max_residual_ratio:
-        flags.append("high_matching_residual")
-    if epi is not None and math.isfinite(epi.median_abs_dv_px) and epi.median_abs_dv_px > cfg.max_epipolar_error_px:
-        flags.append("epipolar_misaligned" + ("_corrected" if epi.corrected else ""))
+    flags = _stereo_flags(valid_fraction, med_res, epi, cfg)
     offset = float(plane.height_at(*cfg.arena_center_m)) if plane is not None else float("nan")
     tilt = plane.tilt_deg if plane is not None else float("nan")
     step_tol = max(u.climbable_step_m, 3.0 * (plane.sigma_m if plane is not None else 0.0))
@@ -1145,13 +1152,7 @@ def _scene_without_maps(cfg: PerceptionConfig, cal: StereoCalibration, shape: tu
         f"insufficient_disparity: {valid_fraction:.0%} of the arena's pixels have a valid disparity "
         f"(need {cfg.min_valid_fraction:.0%})")
     depth = _depth_image(combined, roi4, transform.fx * transform.baseline_m, transform.doffs_px)
-    flags: list[str] = []
-    if valid_fraction < cfg.min_valid_fraction:
-        flags.append("low_valid_disparity")
-    if math.isfinite(med_res) and med_res > cfg.max_residual_ratio:
-        flags.append("high_matching_residual")
-    if epi is not None and math.isfinite(epi.median_abs_dv_px) and epi.median_abs_dv_px > cfg.max_epipolar_error_px:
-        flags.append("epipolar_misaligned" + ("_corrected" if epi.corrected else ""))
+    flags = _stereo_flags(valid_fraction, med_res, epi, cfg)
     flags.append("camera_height_estimated")
     if not stereo_ok:
         flags.append("stereo_failed")

@@ -308,7 +308,7 @@ class PlanProblem:
         """Cells the footprint's centre must avoid on the selected map: its obstacles inflated by
         ``footprint_radius_m`` (``outside_is_obstacle`` as set), OR ``vehicle_map`` for the
         depth-aware map (C-space cells, not inflated again). None without a selected map."""
-        from stereopath.planning.inflate import inflate_occupancy
+        from stereopath.planning.inflate import inflate_occupancy  # here: numba stays out of the CLI's start-up
 
         grid = self.selected_map
         if grid is None:

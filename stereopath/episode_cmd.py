@@ -81,6 +81,13 @@ def terrain_overrides(args: argparse.Namespace, overrides: dict[str, Any], diffi
 
     out = dict(overrides)
 
+    def read(loader: Any, path: str, option: str) -> Any:
+        """The file read by ``loader``; its ValueError (naming the option) as a UsageError."""
+        try:
+            return loader(path, option)
+        except ValueError as err:
+            raise UsageError(str(err)) from None
+
     def put(option: str, field: str, value: Any) -> None:
         if field in out:
             raise UsageError(f"{option}: sets the config field {field}, which --set gives too; give it once")
@@ -94,10 +101,7 @@ def terrain_overrides(args: argparse.Namespace, overrides: dict[str, Any], diffi
                 raise UsageError(f"{option}: needs --heightmap FILE")
     else:
         path = str(heightmap.expanduser().resolve())
-        try:
-            hm = load_elevation(path, "--heightmap")
-        except ValueError as err:
-            raise UsageError(str(err)) from None
+        hm = read(load_elevation, path, "--heightmap")
         put("--heightmap", "heightmap_path", path)
         side = hm.shape[0]
         if args.heightmap_cell_m is not None:
@@ -111,10 +115,7 @@ def terrain_overrides(args: argparse.Namespace, overrides: dict[str, Any], diffi
             out["heightmap_cell_m"] = arena / max(side - 1, 1)
         if args.heightmap_texture is not None:
             tex = str(args.heightmap_texture.expanduser().resolve())
-            try:
-                load_texture(tex, "--heightmap-texture")
-            except ValueError as err:
-                raise UsageError(str(err)) from None
+            read(load_texture, tex, "--heightmap-texture")
             put("--heightmap-texture", "heightmap_texture_path", tex)
         keys = ("heightmap_path", "heightmap_cell_m", "arena_size_m", "heightmap_texture_path", "heightmap_datum_m",
                 "altitude_m")
@@ -125,10 +126,7 @@ def terrain_overrides(args: argparse.Namespace, overrides: dict[str, Any], diffi
             raise UsageError(f"--heightmap {heightmap}: {err}") from None
     if args.dem is not None:
         dem = str(args.dem.expanduser().resolve())
-        try:
-            load_elevation(dem, "--dem")
-        except ValueError as err:
-            raise UsageError(str(err)) from None
+        read(load_elevation, dem, "--dem")
         put("--dem", "dem_path", dem)
         if args.terrain not in (None, "dem"):
             raise UsageError(f"--dem: goes with --terrain dem, not --terrain {args.terrain}")

@@ -146,7 +146,7 @@ def _sphere_dilate(h: np.ndarray, cell_m: float, radius_m: float) -> np.ndarray:
     return out
 
 
-def _step_map(h: np.ndarray) -> np.ndarray:
+def step_map(h: np.ndarray) -> np.ndarray:
     """Largest absolute height difference of a cell to its 4-neighbours [m]."""
     s = np.zeros_like(h)
     dr = np.abs(np.diff(h, axis=0))
@@ -184,7 +184,7 @@ def traversable(heights_m: np.ndarray, cell_size_m: float, capability: VehicleCa
     wheel_h = _sphere_dilate(h32, cell, g.wheel_radius_m)
     caster_h = _sphere_dilate(h32, cell, g.caster_radius_m)
     perched = wheel_h - h32  # a wheel held up by a bump or edge above the ground under its centre
-    step = _step_map(h32)
+    step = step_map(h32)
     wheel_step = cv2.dilate(step, cv2.getStructuringElement(
         cv2.MORPH_ELLIPSE, (2 * int(g.wheel_radius_m / 2 / cell) + 1,) * 2))
     tan_slope = math.tan(math.radians(cap.climbable_slope_deg))
@@ -261,4 +261,5 @@ def reason_counts(reasons: np.ndarray) -> dict[str, int]:
 
 
 __all__ = ["APPROACH", "BELLY", "DEPARTURE", "REASON_NAMES", "ROUGH", "SLOPE", "STEP", "UGV", "UGVGeometry",
-           "VehicleCapability", "approach_angle_deg", "departure_angle_deg", "reason_counts", "traversable"]
+           "VehicleCapability", "approach_angle_deg", "departure_angle_deg", "reason_counts", "step_map",
+           "traversable"]
