@@ -27,7 +27,7 @@ naming the config field.
    Why bilinear: the window is never wider than the grid has samples, so every grid cell is at most
    one DEM sample wide and there is nothing to average down; bilinear is continuous (no steps at DEM
    sample borders that the vehicle rule would read as 4 cm steps) and does not overshoot (bicubic
-   made 50 % more untraversable cells on the same windows: its overshoot sharpens the valleys). Why
+   made 32-61 % more untraversable cells on the same windows: its overshoot sharpens the valleys). Why
    the box after it: bilinear is planar within a sample and creased along the sample lines, and a
    concave crease of ~12 deg stops the UGV's nose; the creases are the resampling's, not the
    landscape's. The box average of the bilinear surface is the DEM's quadratic B-spline: smooth, no

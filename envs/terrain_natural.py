@@ -102,12 +102,17 @@ def _segment_distance(xs: np.ndarray, ys: np.ndarray, a: np.ndarray, b: np.ndarr
 FILLET_M = 0.4
 
 
+def _run_and_blend(tan_slope: float, height_m: float, fillet_m: float) -> tuple[float, float]:
+    """A ramp's horizontal run [m] and its blends' half-length [m] (at most a quarter of the run)."""
+    run = height_m / tan_slope
+    return run, min(fillet_m, 0.25 * run)
+
+
 def filleted_rise(x_m: np.ndarray, tan_slope: float, height_m: float, fillet_m: float = FILLET_M) -> np.ndarray:
     """The height of a planar ramp ``clip(tan_slope * x, 0, height)`` with its foot (x = 0) and brow
     (x = height / tan_slope) rounded by parabolic blends of half-length ``fillet_m`` (C1: slope and
     height continuous; ``fillet_m`` shrinks to a quarter of a short ramp's run)."""
-    run = height_m / tan_slope
-    b = min(fillet_m, 0.25 * run)
+    run, b = _run_and_blend(tan_slope, height_m, fillet_m)
     x = np.asarray(x_m, dtype=float)
     out = np.clip(tan_slope * x, 0.0, height_m)
     if b <= 0:
@@ -121,8 +126,7 @@ def filleted_rise(x_m: np.ndarray, tan_slope: float, height_m: float, fillet_m: 
 
 def planar_part(x_m: np.ndarray, tan_slope: float, height_m: float, fillet_m: float = FILLET_M) -> np.ndarray:
     """Where :func:`filleted_rise` is the plain plane (between the rounded foot and brow)."""
-    run = height_m / tan_slope
-    b = min(fillet_m, 0.25 * run)
+    run, b = _run_and_blend(tan_slope, height_m, fillet_m)
     x = np.asarray(x_m, dtype=float)
     return (x > b) & (x < run - b)
 def natural_heights(cfg: StereoPathConfig, rng: np.random.Generator,
