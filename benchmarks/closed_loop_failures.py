@@ -19,6 +19,7 @@ import argparse
 import collections
 import sys
 
+import cv2
 import gymnasium as gym
 import numpy as np
 
@@ -32,6 +33,17 @@ from stereopath.vehicle import REASON_NAMES, VehicleCapability, traversable
 
 def _names(bits: int) -> str:
     return "+".join(n for b, n in REASON_NAMES.items() if bits & b) or "none"
+
+
+def _off_path_m(p: np.ndarray, waypoints: np.ndarray) -> float:
+    """Distance [m] from ``p`` to the polyline ``waypoints`` (N, 2)."""
+    w = np.asarray(waypoints, float).reshape(-1, 2)
+    if len(w) == 1:
+        return float(np.hypot(*(p - w[0])))
+    a, b = w[:-1], w[1:]
+    ab = b - a
+    t = np.clip(np.einsum("ij,ij->i", p - a, ab) / np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-12), 0.0, 1.0)
+    return float(np.min(np.hypot(*(a + t[:, None] * ab - p).T)))
 
 
 def main() -> int:
@@ -71,6 +83,16 @@ def main() -> int:
         relief = (kinds == HILL) | (kinds == PIT)
         entries = np.flatnonzero(relief[1:] & ~relief[:-1]) + 1
         veh = scene.vehicle_obstacles
+        # where the grid stood: the distance from each entry to its nearest vehicle-grid cell, how much of the
+        # truth obstacle entered (its 8-connected component) the grid marked, and how far the UGV was off its
+        # planned path (tracking) -- a missed feature, an edge misplaced, or a path not followed
+        comp_n, comp = cv2.connectedComponents((truth.kind == HILL).astype(np.uint8) | (truth.kind == PIT), 8)
+        gxs, gys = scene.grid.centres_m()
+        if veh is not None and veh.any():
+            vdist_cells = cv2.distanceTransform((~np.asarray(veh, bool)).astype(np.uint8), cv2.DIST_L2, 5)
+        else:
+            vdist_cells = None
+        plan = rec.agent.plan.waypoints_m if rec.agent.plan is not None else None
         for i in entries:
             p = xy[i]
             r, c = truth.world_to_cell(p[None])[0]
@@ -80,11 +102,22 @@ def main() -> int:
             vm = bool(veh[pr, pc]) if (inside and veh is not None) else False
             why = _names(int(reasons[r, c]))
             seen = "geometric" if geo else ("vehicle only" if vm else "neither")
+            near = (f"{vdist_cells[pr, pc] * scene.grid.cell_size_m:.2f} m" if (inside and vdist_cells is not None)
+                    else "-")
+            lab = comp[r, c]
+            cells = comp == lab
+            tpts = np.stack([truth.origin_m[0] + np.nonzero(cells)[1] * truth.cell_size_m,
+                             truth.origin_m[1] + np.nonzero(cells)[0] * truth.cell_size_m], axis=1)
+            gc = scene.grid.world_to_cell(tpts)
+            ok = (gc[:, 0] >= 0) & (gc[:, 0] < gxs.shape[0]) & (gc[:, 1] >= 0) & (gc[:, 1] < gxs.shape[1])
+            share = float(np.mean(veh[gc[ok, 0], gc[ok, 1]])) if (veh is not None and ok.any()) else 0.0
+            off = _off_path_m(p, plan) if plan is not None else float("nan")
             by_reason[why] += 1
             by_seen[seen] += 1
             kind = "hill" if kinds[i] == HILL else "pit"
             print(f"  entry t={rec.t_s[i]:5.1f} s at ({p[0]:+.2f}, {p[1]:+.2f}) m: {kind}, rule fails: {why}; "
-                  f"marked by: {seen}")
+                  f"marked by: {seen}; nearest vehicle-grid cell {near}; the grid marks {share:.0%} of this "
+                  f"obstacle ({int(cells.sum())} cells); {off:.2f} m off the planned path")
     print("\nentries per failed check of the rule:", dict(by_reason.most_common()))
     print("entries per grid that marked the cell:", dict(by_seen.most_common()))
     return 0
