@@ -4,8 +4,8 @@ Each setting is an :class:`~stereopath.control.agent.AgentConfig` variant run on
 (``stereopath.episode.run_episode(..., agent_options=...)``), the default pipeline otherwise
 (image_based on the stereo map, pure pursuit): ``geometric`` (``plan_on_vehicle_map=False``: the
 geometric grid inflated by the footprint, as before the vehicle map), and ``margin M`` for each M of
-``--margins`` (the vehicle grid grown by M m, the agent's fallback -- one cell less at a time down to
-no margin, then the geometric grid -- included). Printed per setting: successes, episodes with a pit/hill collision,
+``--margins`` (the vehicle grid grown by M m, the agent's fallback to no margin and then to the
+geometric grid included). Printed per setting: successes, episodes with a pit/hill collision,
 planning failures, and which map the plans used. This is how ``vehicle_map_margin_m`` was chosen
 (README "Closed loop on natural relief and DEM windows": tuned on natural seeds 0-19, checked on
 100-119).

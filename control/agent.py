@@ -94,20 +94,6 @@ class AgentStatus:
     vehicle_map: str = "off"
 
 
-def fallback_margins(margin_m: float, cell_size_m: float) -> list[float | None]:
-    """The vehicle grid's margins [m] the agent tries in turn: ``margin_m``, then one cell less at a time
-    down to 0, then None (the geometric grid alone). The largest that leaves a path is used."""
-    out: list[float | None] = [float(margin_m)]
-    k = int(math.ceil(margin_m / cell_size_m - 1e-9)) - 1
-    while k > 0:
-        out.append(k * cell_size_m)
-        k -= 1
-    if margin_m > 0:
-        out.append(0.0)
-    out.append(None)
-    return out
-
-
 def grow(mask: np.ndarray, margin_m: float, cell_size_m: float) -> np.ndarray:
     """``mask`` dilated by a disc of radius ``margin_m`` (no change at 0)."""
     r = int(round(margin_m / cell_size_m))
@@ -178,11 +164,10 @@ class Agent:
         self.goal_xy = np.array([scene.goal.x_m, scene.goal.y_m])
         t1 = time.perf_counter()
         planner = make_planner(cfg.planner, **self._planner_options())
-        # on the vehicle map grown by its margin; where that leaves no path, by one cell less at a time down
-        # to none, then on the geometric grid alone (a false C-space obstacle must not end the run; the
-        # margin used is reported)
-        margins = fallback_margins(cfg.vehicle_map_margin_m, scene.grid.cell_size_m) if uses_vehicle else [None]
-        for margin in margins:
+        # on the vehicle map grown by its margin; where that leaves no path, without the margin, then on
+        # the geometric grid alone (a false C-space obstacle must not end the run; each try is reported)
+        margins: list[float | None] = [cfg.vehicle_map_margin_m, 0.0, None] if uses_vehicle else [None]
+        for margin in dict.fromkeys(margins):
             problem = self._problem(scene, margin)
             plan = planner.plan(problem)
             status.vehicle_map = "off" if margin is None else f"margin {margin:.2f} m"

@@ -341,16 +341,29 @@ def _machine(args: argparse.Namespace) -> str:
             f"{workers} workers ({args.backend})")
 
 
-def _code_version() -> str:
-    """``git describe --always --dirty`` of the checkout, if it is one (read-only)."""
+#: what does not count as code in ``_code_version``'s dirty check: the committed results a sweep rewrites
+#: (``docs/``) and the prose
+_NOT_CODE = (":(top,exclude)docs", ":(top,exclude,glob)**/*.md")
+
+
+def _code_version(where: Path | None = None) -> str:
+    """The commit of the checkout holding ``where`` (default: this package), ``git describe --always``,
+    with ``-dirty`` when a tracked file outside ``docs/`` and the Markdown files differs from it: a
+    sweep that rewrites its own committed results under ``docs/results`` runs unchanged code
+    (read-only; "unknown" outside a git checkout)."""
     import subprocess
 
+    here = Path(__file__).resolve().parent if where is None else Path(where)
     try:
-        out = subprocess.run(["git", "describe", "--always", "--dirty"], cwd=Path(__file__).resolve().parent,
-                             capture_output=True, text=True, timeout=10)
+        desc = subprocess.run(["git", "describe", "--always"], cwd=here, capture_output=True, text=True, timeout=10)
+        status = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--", ":(top)", *_NOT_CODE],
+                                cwd=here, capture_output=True, text=True, timeout=10)
     except (OSError, subprocess.SubprocessError):
         return "unknown"
-    return out.stdout.strip() or "unknown"
+    name = desc.stdout.strip()
+    if desc.returncode != 0 or not name:
+        return "unknown"
+    return name + ("-dirty" if status.returncode != 0 or status.stdout.strip() else "")
 
 
 def _command_line(args: argparse.Namespace, planners: list[str], maps: list[str], difficulties: list[str]) -> str:

@@ -367,3 +367,34 @@ def test_path_figure_over_the_drone_image(pooled_sweep) -> None:
     assert fig in files and fig.stat().st_size > 50_000
     with np.load(bench.scene_file(out, "default", "{}", 0)) as z:
         assert z["left"].shape == (800, 800, 3) and set(np.unique(z["kind"])) <= {0, 1, 2, 3}
+
+
+def test_code_version_counts_code_not_rewritten_results(tmp_path: Path) -> None:
+    """A sweep rewriting its committed results (docs/) or prose (*.md) runs unchanged code: no "-dirty";
+    a changed tracked code file is "-dirty"; outside a checkout, "unknown"."""
+    import shutil
+
+    from stereopath.bench_cmd import _code_version
+
+    if shutil.which("git") is None:
+        pytest.skip("git is not installed")
+    assert _code_version(tmp_path) == "unknown"
+
+    def git(*args: str) -> None:
+        subprocess.run(["git", *args], cwd=tmp_path, check=True, capture_output=True)
+
+    git("init", "-q")
+    (tmp_path / "pkg").mkdir()
+    (tmp_path / "docs" / "results").mkdir(parents=True)
+    (tmp_path / "pkg" / "code.py").write_text("x = 1\n")
+    (tmp_path / "docs" / "results" / "summary.md").write_text("old\n")
+    (tmp_path / "README.md").write_text("old\n")
+    git("add", "-A")
+    git("-c", "user.name=t", "-c", "user.email=t@example.com", "commit", "-qm", "c")
+    clean = _code_version(tmp_path / "pkg")
+    assert clean and clean != "unknown" and not clean.endswith("-dirty")
+    (tmp_path / "docs" / "results" / "summary.md").unlink()  # a sweep's rerun deletes and rewrites its results
+    (tmp_path / "README.md").write_text("new\n")
+    assert _code_version(tmp_path / "pkg") == clean
+    (tmp_path / "pkg" / "code.py").write_text("x = 2\n")
+    assert _code_version(tmp_path / "pkg") == clean + "-dirty"

@@ -135,18 +135,6 @@ def test_agent_config_checks_the_vehicle_map_fields() -> None:
     assert grown[10, 7] and grown[10, 13] and grown[7, 10] and not grown[10, 6] and not grown[7, 7]
 
 
-def test_fallback_margins_step_down_one_cell_at_a_time() -> None:
-    from stereopath.control.agent import fallback_margins
-
-    cell = 0.0625
-    got = fallback_margins(0.19, cell)
-    assert got[0] == 0.19 and got[-2:] == [0.0, None]
-    assert got[1:-1] == pytest.approx([3 * cell, 2 * cell, cell, 0.0])  # every cell count below 0.19 m, in turn
-    assert all(a > b for a, b in zip(got[:-2], got[1:-1], strict=True))  # strictly decreasing: no margin tried twice
-    assert fallback_margins(2 * cell, cell) == [2 * cell, cell, 0.0, None]
-    assert fallback_margins(0.0, cell) == [0.0, None]
-
-
 def test_run_episode_takes_agent_options_and_names_a_bad_one() -> None:
     with pytest.raises(ValueError, match="^agent_options: 'margin' is not an AgentConfig field.*vehicle_map_margin_m"):
         run_episode(0, agent_options={"margin": 0.1})
