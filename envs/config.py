@@ -183,6 +183,17 @@ class StereoPathConfig:
     # terrain families (envs/terrain_natural.py, envs/terrain_dem.py; README "Terrain families")
     terrain: str = "blobs"  # "blobs" (hills/pits/boxes above), "natural" (seeded relief), "dem" (DEM windows)
     terrain_relief_m: Range = (0.3, 0.6)  # [m] relief span of natural/dem scenes, drawn per episode
+    # the natural family's local features (envs/terrain_natural.py), counts drawn per episode; they apply to
+    # terrain="natural" only (elsewhere they must stay at these defaults, which are the family as introduced)
+    n_valleys: IntRange = (1, 2)  # valleys carved along random curves
+    n_plateaus: IntRange = (1, 2)  # plateaus ending in cliffs, each with a ramp up to its top
+    n_mounds: IntRange = (2, 3)  # truncated cones whose flanks lie near the climbable slope
+    n_ditches: IntRange = (1, 3)  # straight trenches narrower than the UGV is long
+    n_rough_patches: IntRange = (1, 2)  # discs of blocks whose steps lie near the climbable step
+    near_limit_band_deg: float = 6.0  # [deg] ramp and mound slopes drawn in ugv_climbable_slope_deg +- this
+    ditch_width_m: Range = (0.12, 0.34)
+    ditch_depth_m: Range = (0.08, 0.25)
+    rough_step_scale: Range = (0.5, 1.5)  # a rough patch's block steps [x ugv_climbable_step_m]
     dem_path: str | None = None  # the DEM file of terrain="dem" (.npy, .npz, GeoTIFF/PNG)
     # side of a dem window [DEM samples], drawn per episode: the arena shows (side - 1) samples, so a narrow
     # window shows broad landforms; above ~50 samples (one per <= 0.2 m, half the UGV) the DEM's
@@ -346,7 +357,16 @@ class StereoPathConfig:
             object.__setattr__(self, "heightmap_texture", tex)
 
     def _validate_terrain_family(self) -> None:
-        """``dem_path`` goes with ``terrain="dem"`` (and must name a readable DEM), and only with it."""
+        """``dem_path`` goes with ``terrain="dem"`` (and must name a readable DEM), and only with it; a
+        family's own fields (:data:`FAMILY_FIELDS`) differ from their defaults only in that family (a
+        field the generator would not read is an error, not silently ignored)."""
+        defaults = {f.name: f.default for f in dataclasses.fields(self)}
+        for name, families in FAMILY_FIELDS.items():
+            value = getattr(self, name)
+            if self.terrain not in families and value != defaults[name]:
+                allowed = " or ".join(repr(f) for f in families)
+                raise ValueError(f"{name}={value!r} applies to terrain={allowed} only, not terrain={self.terrain!r}: "
+                                 f"leave it at its default {defaults[name]!r}")
         if self.terrain == "dem":
             if self.dem_path is None:
                 raise ValueError("dem_path=None: terrain='dem' needs dem_path, a DEM file (.npy, .npz, GeoTIFF/PNG)")
@@ -458,6 +478,15 @@ FIELD_RULES: dict[str, FieldRule] = {
     "heightmap_texture": FieldRule("array"),
     "terrain": FieldRule("choice", choices=("blobs", "natural", "dem")),
     "terrain_relief_m": FieldRule("pair", 0.01, 5.0),
+    "n_valleys": FieldRule("int_pair", 0, 12),
+    "n_plateaus": FieldRule("int_pair", 0, 12),
+    "n_mounds": FieldRule("int_pair", 0, 12),
+    "n_ditches": FieldRule("int_pair", 0, 12),
+    "n_rough_patches": FieldRule("int_pair", 0, 12),
+    "near_limit_band_deg": FieldRule("float", 0.0, lambda c: c.ugv_climbable_slope_deg - 1.0),
+    "ditch_width_m": FieldRule("pair", 0.02, 2.0),
+    "ditch_depth_m": FieldRule("pair", 0.005, 2.0),
+    "rough_step_scale": FieldRule("pair", 0.05, 10.0),
     "dem_path": FieldRule("path"),
     "dem_window_samples": FieldRule("pair", 8.0, 4096.0),
     "heightmap_datum_m": FieldRule("opt_float", -1e4, 1e4),
@@ -495,6 +524,18 @@ FIELD_RULES: dict[str, FieldRule] = {
 }
 
 
+#: fields that only one terrain family's generator reads: anywhere else they must keep their defaults
+#: (``difficulty`` presets drop the blobs fields of their own definition for the other families)
+FAMILY_FIELDS: dict[str, tuple[str, ...]] = {
+    **{name: ("blobs",) for name in ("n_hills", "n_pits", "relief_radius_m", "hill_height_m", "pit_depth_m",
+                                     "flank_slope_deg", "ground_relief_m", "p_relief_on_line", "p_box_on_line")},
+    "terrain_relief_m": ("natural", "dem"),
+    "dem_window_samples": ("dem",),
+    **{name: ("natural",) for name in ("n_valleys", "n_plateaus", "n_mounds", "n_ditches", "n_rough_patches",
+                                       "near_limit_band_deg", "ditch_width_m", "ditch_depth_m", "rough_step_scale")},
+}
+
+
 def preset(difficulty: str = "default", **overrides: Any) -> StereoPathConfig:
     """The config of a difficulty preset, with ``overrides`` applied (unknown keys: ``TypeError``)."""
     if difficulty not in DIFFICULTIES:
@@ -517,6 +558,8 @@ def preset(difficulty: str = "default", **overrides: Any) -> StereoPathConfig:
         # the laboratory scene: a 1500x1500 photograph from one camera moved along an axis (jitter)
         base = dict(image_width_px=1500, image_height_px=1500, n_hills=(1, 1), n_pits=(1, 1),
                     n_blocks=(2, 3), n_walls=(0, 1), camera_jitter_m=0.01, camera_jitter_deg=0.1)
+    family = overrides.get("terrain", "blobs")
+    base = {k: v for k, v in base.items() if family in FAMILY_FIELDS.get(k, (family,))}
     base["difficulty"] = difficulty
     base.update(overrides)
     return StereoPathConfig(**base)

@@ -26,10 +26,14 @@ scene, on the ``terrain_cell_m`` grid over ``arena_size_m``:
 - **rocks and walls**: :class:`~stereopath.envs.terrain.BoxObstacle` boxes, counts from ``n_blocks``
   / ``n_walls``, sizes from ``block_size_m`` / ``wall_length_m`` / ``block_height_m``.
 
-The median height is z = 0 (the drone flies ``altitude_m`` above it). The kind map is
-``classify_heightmap`` of the heights (the one truth rule for relief) plus BOX under the boxes. The
-blob family's fields (``n_hills``, ``n_pits``, ``relief_radius_m``, ``hill_height_m``, ``pit_depth_m``,
-``flank_slope_deg``, ``ground_relief_m``, ``p_*_on_line``) do not apply here.
+The counts and ranges above are the config's defaults of ``n_valleys``, ``n_plateaus``, ``n_mounds``,
+``n_ditches``, ``n_rough_patches``, ``near_limit_band_deg`` (the +-6 deg), ``ditch_width_m``,
+``ditch_depth_m`` and ``rough_step_scale``, drawn per episode. The median height is z = 0 (the drone
+flies ``altitude_m`` above it). The kind map is ``classify_heightmap`` of the heights (the one truth
+rule for relief) plus BOX under the boxes. The blob family's fields (``n_hills``, ``n_pits``,
+``relief_radius_m``, ``hill_height_m``, ``pit_depth_m``, ``flank_slope_deg``, ``ground_relief_m``,
+``p_*_on_line``) must stay at
+their defaults here (``config.FAMILY_FIELDS``).
 
 :func:`place_scene` (shared with the ``dem`` family) places boxes, start, goal and distractors on a
 height grid and checks feasibility: start and goal in one 8-connected component of the UGV centre's
@@ -149,12 +153,13 @@ def natural_heights(cfg: StereoPathConfig, rng: np.random.Generator,
     xs, ys = np.meshgrid(coords, coords)
     step_lim = cfg.ugv_climbable_step_m
     lattice = max(2, int(round(cfg.arena_size_m / 5.0)))  # base wavelength ~ 5 m
+    lim_deg, band_deg = cfg.ugv_climbable_slope_deg, cfg.near_limit_band_deg
 
     # large-scale relief: fBm + ridges + valleys, scaled to the drawn span
     base = fbm(rng, n, lattice, 4, 0.45)
     ridged = (1.0 - np.abs(value_noise(rng, n, lattice) / 1.5).clip(0, 1)) ** 2
     big = base / (np.ptp(base) + 1e-12) + float(rng.uniform(0.3, 0.6)) * ridged
-    for _ in range(_randint(rng, (1, 2))):  # valleys along random curves (two joined segments)
+    for _ in range(_randint(rng, cfg.n_valleys)):  # valleys along random curves (two joined segments)
         p = rng.uniform(-half, half, size=(3, 2))
         width = float(rng.uniform(0.8, 1.6))
         d = np.minimum(_segment_distance(xs, ys, p[0], p[1])[0], _segment_distance(xs, ys, p[1], p[2])[0])
@@ -168,7 +173,7 @@ def natural_heights(cfg: StereoPathConfig, rng: np.random.Generator,
     rec["large"] = [h.copy()]
 
     # plateaus ending in cliffs, each with a ramp up to its top
-    for _ in range(_randint(rng, (1, 2))):
+    for _ in range(_randint(rng, cfg.n_plateaus)):
         c = rng.uniform(-half + 1.5, half - 1.5, size=2)
         radius = float(rng.uniform(0.7, 1.3))
         wobble = 0.25 * radius * value_noise(rng, n, 3)
@@ -177,7 +182,7 @@ def natural_heights(cfg: StereoPathConfig, rng: np.random.Generator,
         inside = r + wobble < radius
         theta = float(rng.uniform(-math.pi, math.pi))
         u = np.array([math.cos(theta), math.sin(theta)])
-        slope_deg = float(rng.uniform(cfg.ugv_climbable_slope_deg - 6, cfg.ugv_climbable_slope_deg + 6))
+        slope_deg = float(rng.uniform(lim_deg - band_deg, lim_deg + band_deg))
         slope = math.radians(slope_deg)
         length = top / math.tan(slope)
         along = (xs - c[0]) * u[0] + (ys - c[1]) * u[1]  # from the centre towards the ramp
@@ -194,9 +199,9 @@ def natural_heights(cfg: StereoPathConfig, rng: np.random.Generator,
         rec["ramp"].append((cv2.erode(sloped, np.ones((5, 5), np.uint8)).astype(bool), slope_deg))  # no rims
 
     # mounds: truncated cones with planar flanks near the climbable slope
-    for _ in range(_randint(rng, (2, 3))):
+    for _ in range(_randint(rng, cfg.n_mounds)):
         c = rng.uniform(-half + 1.0, half - 1.0, size=2)
-        slope_deg = float(rng.uniform(cfg.ugv_climbable_slope_deg - 6, cfg.ugv_climbable_slope_deg + 6))
+        slope_deg = float(rng.uniform(lim_deg - band_deg, lim_deg + band_deg))
         slope = math.radians(slope_deg)
         height = float(rng.uniform(0.15, 0.35))
         radius = height / math.tan(slope) + float(rng.uniform(0.1, 0.4))
@@ -205,24 +210,24 @@ def natural_heights(cfg: StereoPathConfig, rng: np.random.Generator,
         rec["mound"].append((planar_part(radius - r, math.tan(slope), height), slope_deg))
 
     # ditches narrower than the UGV is long
-    for _ in range(_randint(rng, (1, 3))):
+    for _ in range(_randint(rng, cfg.n_ditches)):
         a = rng.uniform(-half + 0.5, half - 0.5, size=2)
         theta = float(rng.uniform(-math.pi, math.pi))
         b = a + float(rng.uniform(1.5, 3.5)) * np.array([math.cos(theta), math.sin(theta)])
-        width = float(rng.uniform(0.12, 0.34))
+        width = _uniform(rng, cfg.ditch_width_m)
         d, _t = _segment_distance(xs, ys, a, b)
-        depth = float(rng.uniform(0.08, 0.25))
+        depth = _uniform(rng, cfg.ditch_depth_m)
         h = h - depth * (d <= width / 2)
         rec["ditch"].append((d <= width / 2, width, depth))
 
     # rough patches: piecewise-constant blocks with steps near the climbable step
-    for _ in range(_randint(rng, (1, 2))):
+    for _ in range(_randint(rng, cfg.n_rough_patches)):
         c = rng.uniform(-half + 1.0, half - 1.0, size=2)
         radius = float(rng.uniform(0.5, 0.9))
         block = _randint(rng, (2, 3))
         nb = n // block + 1
         levels = rng.integers(0, 2, size=(nb, nb)).astype(float)
-        levels *= step_lim * rng.uniform(0.5, 1.5, size=(nb, nb))  # a block is up by ~the step, or not
+        levels *= step_lim * rng.uniform(*cfg.rough_step_scale, size=(nb, nb))  # up by ~the step, or not
         patch = np.repeat(np.repeat(levels, block, axis=0), block, axis=1)[:n, :n]
         inside = np.hypot(xs - c[0], ys - c[1]) < radius
         h = h + np.where(inside, patch, 0.0)

@@ -198,6 +198,53 @@ def test_natural_holds_ridges_cliffs_ditches_ramps_and_rough_patches() -> None:
     assert below >= 3 and above >= 3, (below, above)
 
 
+def test_natural_feature_fields_set_what_is_drawn() -> None:
+    # counts: exactly what the ranges allow; none of a feature at (0, 0)
+    cfg = StereoPathConfig(terrain="natural", n_valleys=(0, 0), n_plateaus=(0, 0), n_mounds=(4, 4), n_ditches=(3, 3),
+                           n_rough_patches=(0, 0), near_limit_band_deg=1.0, ditch_width_m=(0.2, 0.25),
+                           ditch_depth_m=(0.1, 0.12))
+    lim = cfg.ugv_climbable_slope_deg
+    for seed in range(3):
+        feats: dict[str, list] = {}
+        natural_heights(cfg, np.random.default_rng(seed), feats)
+        assert not feats["valley"] and not feats["plateau"] and not feats["ramp"] and not feats["rough"]
+        assert len(feats["mound"]) == 4 and len(feats["ditch"]) == 3
+        assert all(abs(drawn - lim) <= 1.0 for _, drawn in feats["mound"])  # within the band of the limit
+        assert all(0.2 <= w <= 0.25 and 0.1 <= d <= 0.12 for _, w, d in feats["ditch"])
+    # the rough patches' steps scale with rough_step_scale (a block is up by scale x the step, or not)
+    step = cfg.ugv_climbable_step_m
+    for scale in ((0.5, 0.5), (2.0, 2.0)):
+        rough = StereoPathConfig(terrain="natural", n_valleys=(0, 0), n_plateaus=(0, 0), n_mounds=(0, 0),
+                                 n_ditches=(0, 0), n_rough_patches=(1, 1), rough_step_scale=scale,
+                                 terrain_relief_m=(0.01, 0.01))
+        feats = {}
+        h = natural_heights(rough, np.random.default_rng(5), feats)
+        (mask, _block), = feats["rough"]
+        inner = cv2.erode(mask.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+        jumps = _step_map(h)[inner]
+        big = jumps[jumps > 0.5 * scale[0] * step]  # the block edges (the large relief adds < 1 mm per cell)
+        assert big.size > 20 and abs(float(np.median(big)) - scale[0] * step) < 0.1 * scale[0] * step
+
+
+def test_a_family_field_outside_its_family_is_an_error_not_ignored() -> None:
+    from stereopath.envs.config import preset
+
+    for kw, match in [(dict(terrain="natural", n_hills=(3, 3)), r"^n_hills=\(3, 3\) applies to terrain='blobs' only"),
+                      (dict(terrain="dem", dem_path="unread.npy", flank_slope_deg=(50.0, 55.0)),
+                       "^flank_slope_deg=.*terrain='blobs' only, not terrain='dem'"),
+                      (dict(n_mounds=(1, 1)),
+                       "^n_mounds=.*terrain='natural' only, not terrain='blobs'.*default \\(2, 3\\)"),
+                      (dict(terrain="natural", dem_window_samples=(8.0, 20.0)), "^dem_window_samples=.*'dem' only"),
+                      (dict(terrain_relief_m=(0.2, 0.3)), "^terrain_relief_m=.*'natural' or 'dem' only")]:
+        with pytest.raises(ValueError, match=match):
+            StereoPathConfig(**kw)
+    # a preset's own blobs fields are dropped for another family (hard's n_hills does not apply to natural);
+    # its other fields stay
+    hard = preset("hard", terrain="natural")
+    assert hard.n_hills == StereoPathConfig().n_hills and hard.n_blocks == preset("hard").n_blocks
+    assert preset("hard").n_hills == (2, 3)
+
+
 def test_natural_relief_scales_with_terrain_relief_m() -> None:
     lo = StereoPathConfig(terrain="natural", terrain_relief_m=(0.2, 0.2))
     hi = StereoPathConfig(terrain="natural", terrain_relief_m=(1.2, 1.2))
