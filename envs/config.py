@@ -35,6 +35,8 @@ DIFFICULTIES = ("easy", "default", "hard", "paper_scene1", "paper_scene2", "pape
 #: million samples (measured: 1449 x 1449 loads, 1460 x 1460 crashes); the config refuses more than
 #: this many (rows x cols) before PyBullet is called.
 MAX_HEIGHTFIELD_SAMPLES = 2_000_000
+#: the terrain families (config field ``terrain``; README "Terrain families")
+TERRAIN_FAMILIES = ("blobs", "natural", "dem", "mixed")
 
 #: Ground textures (config field ``ground_texture``; drawn by :mod:`stereopath.envs.textures`).
 GROUND_TEXTURES = ("earth", "soil", "gravel", "dry_grass", "green_grass", "sand", "mixed")
@@ -181,7 +183,9 @@ class StereoPathConfig:
     heightmap_cell_m: float | None = None
     heightmap_texture: np.ndarray | None = field(default=None, compare=False, repr=False)
     # terrain families (envs/terrain_natural.py, envs/terrain_dem.py; README "Terrain families")
-    terrain: str = "blobs"  # "blobs" (hills/pits/boxes above), "natural" (seeded relief), "dem" (DEM windows)
+    # "blobs" (hills/pits/boxes above), "natural" (seeded relief), "dem" (DEM windows), "mixed" (natural relief
+    # with the blobs' hills and pits on it)
+    terrain: str = "blobs"
     terrain_relief_m: Range = (0.3, 0.6)  # [m] relief span of natural/dem scenes, drawn per episode
     # the natural family's local features (envs/terrain_natural.py), counts drawn per episode; they apply to
     # terrain="natural" only (elsewhere they must stay at these defaults, which are the family as introduced)
@@ -476,7 +480,7 @@ FIELD_RULES: dict[str, FieldRule] = {
     "heightmap": FieldRule("array"),
     "heightmap_cell_m": FieldRule("opt_float", 0.02, 0.25),
     "heightmap_texture": FieldRule("array"),
-    "terrain": FieldRule("choice", choices=("blobs", "natural", "dem")),
+    "terrain": FieldRule("choice", choices=TERRAIN_FAMILIES),
     "terrain_relief_m": FieldRule("pair", 0.01, 5.0),
     "n_valleys": FieldRule("int_pair", 0, 12),
     "n_plateaus": FieldRule("int_pair", 0, 12),
@@ -527,12 +531,14 @@ FIELD_RULES: dict[str, FieldRule] = {
 #: fields that only one terrain family's generator reads: anywhere else they must keep their defaults
 #: (``difficulty`` presets drop the blobs fields of their own definition for the other families)
 FAMILY_FIELDS: dict[str, tuple[str, ...]] = {
-    **{name: ("blobs",) for name in ("n_hills", "n_pits", "relief_radius_m", "hill_height_m", "pit_depth_m",
-                                     "flank_slope_deg", "ground_relief_m", "p_relief_on_line", "p_box_on_line")},
-    "terrain_relief_m": ("natural", "dem"),
+    **{name: ("blobs", "mixed") for name in ("n_hills", "n_pits", "relief_radius_m", "hill_height_m", "pit_depth_m",
+                                              "flank_slope_deg")},
+    **{name: ("blobs",) for name in ("ground_relief_m", "p_relief_on_line", "p_box_on_line")},
+    "terrain_relief_m": ("natural", "dem", "mixed"),
     "dem_window_samples": ("dem",),
-    **{name: ("natural",) for name in ("n_valleys", "n_plateaus", "n_mounds", "n_ditches", "n_rough_patches",
-                                       "near_limit_band_deg", "ditch_width_m", "ditch_depth_m", "rough_step_scale")},
+    **{name: ("natural", "mixed") for name in ("n_valleys", "n_plateaus", "n_mounds", "n_ditches", "n_rough_patches",
+                                               "near_limit_band_deg", "ditch_width_m", "ditch_depth_m",
+                                               "rough_step_scale")},
 }
 
 

@@ -122,7 +122,8 @@ class StereoPathEnv(gym.Env):
       fields (``n_valleys``, ``n_plateaus``, ``n_mounds``, ``n_ditches``, ``n_rough_patches``,
       ``near_limit_band_deg``, ``ditch_width_m``, ``ditch_depth_m``, ``rough_step_scale``; defaults give
       the same scenes); a family's own field set away from its default in another family raises
-      (``config.FAMILY_FIELDS``; before, it was ignored), and presets drop their blob fields there.
+      (``config.FAMILY_FIELDS``; before, it was ignored), and presets drop their blob fields there. New
+      family ``terrain="mixed"`` (natural relief with the blobs' hills and pits).
     - v0: initial release. Additions that keep the default contract: ``render_mode="human"``,
       render size options, per-instance ``render_fps``, ``survey_in_observation``, JSON-safe spec, pickling.
     - v0 (unreleased, same id): ``success`` requires no collision and ``reached_goal`` is the old

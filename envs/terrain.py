@@ -425,7 +425,7 @@ def generate(cfg: StereoPathConfig, rng: np.random.Generator, footprint_radius_m
 def _generate_scene(cfg: StereoPathConfig, rng: np.random.Generator, footprint_radius_m: float) -> Terrain:
     if cfg.heightmap is not None or cfg.heightmap_path is not None:
         return from_heightmap(cfg, rng, footprint_radius_m)
-    if cfg.terrain == "natural":  # the other families (their own modules; README "Terrain families")
+    if cfg.terrain in ("natural", "mixed"):  # the other families (their own modules; README "Terrain families")
         from stereopath.envs.terrain_natural import generate_natural
 
         return generate_natural(cfg, rng, footprint_radius_m)

@@ -26,14 +26,18 @@ scene, on the ``terrain_cell_m`` grid over ``arena_size_m``:
 - **rocks and walls**: :class:`~stereopath.envs.terrain.BoxObstacle` boxes, counts from ``n_blocks``
   / ``n_walls``, sizes from ``block_size_m`` / ``wall_length_m`` / ``block_height_m``.
 
+The ``mixed`` family is this relief with the blobs family's hills and pits on it (:func:`add_blobs`:
+``n_hills``, ``n_pits``, ``relief_radius_m``, ``hill_height_m``, ``pit_depth_m``, ``flank_slope_deg``),
+placed before the boxes, start and goal, so both kinds of relief obstacle -- a near-limit feature and a
+steep blob -- share one scene with the rocks and walls.
+
 The counts and ranges above are the config's defaults of ``n_valleys``, ``n_plateaus``, ``n_mounds``,
 ``n_ditches``, ``n_rough_patches``, ``near_limit_band_deg`` (the +-6 deg), ``ditch_width_m``,
 ``ditch_depth_m`` and ``rough_step_scale``, drawn per episode. The median height is z = 0 (the drone
 flies ``altitude_m`` above it). The kind map is ``classify_heightmap`` of the heights (the one truth
-rule for relief) plus BOX under the boxes. The blob family's fields (``n_hills``, ``n_pits``,
-``relief_radius_m``, ``hill_height_m``, ``pit_depth_m``, ``flank_slope_deg``, ``ground_relief_m``,
-``p_*_on_line``) must stay at
-their defaults here (``config.FAMILY_FIELDS``).
+rule for relief) plus BOX under the boxes. The blob family's hill and pit fields apply to ``mixed`` only
+and its ``ground_relief_m`` and ``p_*_on_line`` to neither: set here, they must stay at their defaults
+(``config.FAMILY_FIELDS``).
 
 :func:`place_scene` (shared with the ``dem`` family) places boxes, start, goal and distractors on a
 height grid and checks feasibility: start and goal in one 8-connected component of the UGV centre's
@@ -57,9 +61,11 @@ from stereopath.envs.terrain import (
     GROUND,
     BoxObstacle,
     Disc,
+    Relief,
     Terrain,
     _box_radius,
     _make_box,
+    _make_relief,
     _randint,
     _rect_mask,
     _uniform,
@@ -330,11 +336,47 @@ def place_scene(cfg: StereoPathConfig, rng: np.random.Generator, heights: np.nda
     return t
 
 
+def add_blobs(cfg: StereoPathConfig, rng: np.random.Generator, heights: np.ndarray
+              ) -> tuple[list[Relief], dict[str, int]]:
+    """The ``mixed`` family's blobs: ``n_hills`` hills and ``n_pits`` pits of the blobs family (radius,
+    height or depth and flank slope from its fields) added onto ``heights`` in place, each anywhere its
+    disc keeps 0.15 m from the others' and 0.1 m from the arena's edge (40 tries each; one that does
+    not fit is left out, as in the blobs family). Returns them and the counts drawn."""
+    half = cfg.arena_size_m / 2.0
+    n = heights.shape[0]
+    coords = -half + cfg.terrain_cell_m * np.arange(n)
+    xs, ys = np.meshgrid(coords, coords)
+    reliefs: list[Relief] = []
+    requested = {"hill": _randint(rng, cfg.n_hills), "pit": _randint(rng, cfg.n_pits)}
+    for what in ["hill"] * requested["hill"] + ["pit"] * requested["pit"]:
+        for _ in range(40):
+            centre = rng.uniform(-half + 0.8, half - 0.8, size=2)
+            rel = _make_relief(cfg, rng, centre, what == "hill")
+            if np.any(np.abs(centre) > half - rel.radius_m - 0.1):
+                continue
+            if any(math.dist(rel.center_xy_m, o.center_xy_m) < rel.radius_m + o.radius_m + 0.15 for o in reliefs):
+                continue
+            r = np.hypot(xs - centre[0], ys - centre[1])
+            heights += rel.height_m * np.clip((rel.radius_m - r) / rel.flank_width_m, 0.0, 1.0)
+            reliefs.append(rel)
+            break
+    return reliefs, requested
+
+
 def generate_natural(cfg: StereoPathConfig, rng: np.random.Generator, footprint_radius_m: float) -> Terrain:
-    """A feasible natural scene (see the module doc); redrawn with the same ``rng`` when infeasible."""
+    """A feasible natural (or ``mixed``: natural with the blobs' hills and pits, :func:`add_blobs`) scene
+    (see the module doc); redrawn with the same ``rng`` when infeasible."""
     for _ in range(MAX_TRIES):
-        t = place_scene(cfg, rng, natural_heights(cfg, rng), footprint_radius_m)
+        heights = natural_heights(cfg, rng)
+        reliefs: list[Relief] = []
+        requested: dict[str, int] = {}
+        if cfg.terrain == "mixed":
+            reliefs, requested = add_blobs(cfg, rng, heights)
+            heights -= np.median(heights)
+        t = place_scene(cfg, rng, heights, footprint_radius_m)
         if t is not None:
+            t.reliefs = reliefs
+            t.requested_counts.update(requested)
             return t
     raise RuntimeError(
         f"no feasible natural scene in {MAX_TRIES} attempts (start and goal in one free component of the "

@@ -57,7 +57,7 @@ def add_terrain_options(p: argparse.ArgumentParser) -> None:
                    "the arena becomes (side - 1) x M unless --set arena_size_m is given)")
     p.add_argument("--heightmap-texture", type=Path, default=None, metavar="IMG",
                    help="the ground's texture for --heightmap: an image file (default: the procedural texture)")
-    p.add_argument("--terrain", default=None, choices=("blobs", "natural", "dem"),
+    p.add_argument("--terrain", default=None, choices=("blobs", "natural", "dem", "mixed"),
                    help="terrain family (config field terrain; default blobs): blobs = hills, pits and boxes; "
                    "natural = seeded relief with ridges, valleys, cliffs, ditches, ramps and rough patches; dem = "
                    "random windows of --dem FILE")

@@ -30,7 +30,7 @@ from stereopath.envs.terrain_dem import (
     rescale_relief,
     window_source_points,
 )
-from stereopath.envs.terrain_natural import natural_heights
+from stereopath.envs.terrain_natural import add_blobs, natural_heights
 
 SMALL = dict(image_width_px=320, image_height_px=320, tracking_roi_px=128)
 _ROOT = Path(__file__).resolve().parents[1]
@@ -55,7 +55,7 @@ def _cfg(family: str, **kw: object) -> StereoPathConfig:
 
 
 def _families() -> list[object]:
-    return ["blobs", "natural", pytest.param("dem", marks=needs_dem)]
+    return ["blobs", "natural", pytest.param("dem", marks=needs_dem), "mixed"]
 
 
 def _step_map(h: np.ndarray) -> np.ndarray:
@@ -226,16 +226,59 @@ def test_natural_feature_fields_set_what_is_drawn() -> None:
         assert big.size > 20 and abs(float(np.median(big)) - scale[0] * step) < 0.1 * scale[0] * step
 
 
+def test_mixed_is_natural_relief_with_the_blobs_hills_and_pits_on_it() -> None:
+    from stereopath.envs.config import TERRAIN_FAMILIES
+    from stereopath.envs.terrain import HILL, PIT
+    from stereopath.episode_cmd import add_terrain_options
+
+    cfg = StereoPathConfig(terrain="mixed", n_hills=(2, 2), n_pits=(1, 1), n_blocks=(0, 0), n_walls=(0, 0))
+    natural = StereoPathConfig(terrain="natural", n_blocks=(0, 0), n_walls=(0, 0))
+    for seed in range(4):
+        t = generate(cfg, np.random.default_rng(seed), UGV_FOOTPRINT_RADIUS_M)
+        counts = t.obstacle_counts()
+        assert counts["hill"]["requested"] == 2 and counts["pit"]["requested"] == 1
+        assert counts["hill"]["placed"] + counts["pit"]["placed"] >= 2, counts  # room for most of them
+        for rel in t.reliefs:  # a steep blob: its centre is the truth's hill or pit
+            kind = int(t.kind_at(np.array([rel.center_xy_m]))[0])
+            assert kind == (HILL if rel.height_m > 0 else PIT), (seed, rel)
+        # the relief under them is the natural family's: the same draws, the blobs added on top
+        rng = np.random.default_rng(seed)
+        h = natural_heights(cfg, rng)
+        before = h.copy()
+        reliefs, _ = add_blobs(cfg, rng, h)
+        assert h.shape == natural_heights(natural, np.random.default_rng(seed)).shape
+        np.testing.assert_array_equal(before, natural_heights(natural, np.random.default_rng(seed)))
+        coords = -5.0 + cfg.terrain_cell_m * np.arange(h.shape[0])
+        xs, ys = np.meshgrid(coords, coords)
+        inside = np.zeros(h.shape, bool)
+        for rel in reliefs:
+            disc = np.hypot(xs - rel.center_xy_m[0], ys - rel.center_xy_m[1]) < rel.radius_m
+            inside |= disc
+            core = np.hypot(xs - rel.center_xy_m[0], ys - rel.center_xy_m[1]) < rel.radius_m - rel.flank_width_m
+            assert np.allclose((h - before)[core], rel.height_m)  # a blob's plateau or floor, on the relief
+        np.testing.assert_array_equal(h[~inside], before[~inside])
+    # the CLI offers every family (its list is spelled out: the CLI does not import the env to start)
+    import argparse
+
+    ap = argparse.ArgumentParser()
+    add_terrain_options(ap)
+    terrain = next(a for a in ap._actions if a.dest == "terrain")
+    assert tuple(terrain.choices) == TERRAIN_FAMILIES
+
+
 def test_a_family_field_outside_its_family_is_an_error_not_ignored() -> None:
     from stereopath.envs.config import preset
 
-    for kw, match in [(dict(terrain="natural", n_hills=(3, 3)), r"^n_hills=\(3, 3\) applies to terrain='blobs' only"),
+    for kw, match in [(dict(terrain="natural", n_hills=(3, 3)),
+                       r"^n_hills=\(3, 3\) applies to terrain='blobs' or 'mixed' only, not terrain='natural'"),
                       (dict(terrain="dem", dem_path="unread.npy", flank_slope_deg=(50.0, 55.0)),
-                       "^flank_slope_deg=.*terrain='blobs' only, not terrain='dem'"),
+                       "^flank_slope_deg=.*terrain='blobs' or 'mixed' only, not terrain='dem'"),
                       (dict(n_mounds=(1, 1)),
-                       "^n_mounds=.*terrain='natural' only, not terrain='blobs'.*default \\(2, 3\\)"),
+                       "^n_mounds=.*terrain='natural' or 'mixed' only, not terrain='blobs'.*default \\(2, 3\\)"),
                       (dict(terrain="natural", dem_window_samples=(8.0, 20.0)), "^dem_window_samples=.*'dem' only"),
-                      (dict(terrain_relief_m=(0.2, 0.3)), "^terrain_relief_m=.*'natural' or 'dem' only")]:
+                      (dict(terrain="mixed", p_relief_on_line=0.2), "^p_relief_on_line=.*'blobs' only"),
+                      (dict(terrain="dem", dem_path="unread.npy", n_mounds=(1, 1)), "^n_mounds=.*'natural' or 'mixed'"),
+                      (dict(terrain_relief_m=(0.2, 0.3)), "^terrain_relief_m=.*'natural' or 'dem' or 'mixed' only")]:
         with pytest.raises(ValueError, match=match):
             StereoPathConfig(**kw)
     # a preset's own blobs fields are dropped for another family (hard's n_hills does not apply to natural);
