@@ -8,7 +8,7 @@ corners projected by the calibrated left camera) and put beside the truth map ``
 ``docs/terrain/<family>_<texture>_<light>.png``, palette PNGs (128 colours) of about 2 x 300 px,
 <= 150 KB each (the script fails if one is larger).
 
-    python docs/make_terrain_gallery.py [--families blobs,natural,dem] [--textures all] [--sun-textures earth,mixed]
+    python docs/make_terrain_gallery.py [--families blobs,natural,dem,mixed] [--textures all] [--sun-textures earth,mixed]
 """
 
 from __future__ import annotations
@@ -105,7 +105,7 @@ def save_png(rgb: np.ndarray, path: Path) -> int:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--families", default="blobs,natural,dem")
+    ap.add_argument("--families", default="blobs,natural,dem,mixed")
     ap.add_argument("--textures", default="all", help="comma-separated, or 'all' (flat light)")
     ap.add_argument("--sun-textures", default="earth,mixed", help="textures also drawn under the sun")
     ap.add_argument("--sun-elevation", type=float, default=40.0)
