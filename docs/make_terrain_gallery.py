@@ -8,7 +8,8 @@ corners projected by the calibrated left camera) and put beside the truth map ``
 ``docs/terrain/<family>_<texture>_<light>.png``, palette PNGs (128 colours) of about 2 x 300 px,
 <= 150 KB each (the script fails if one is larger).
 
-    python docs/make_terrain_gallery.py [--families blobs,natural,dem,mixed] [--textures all] [--sun-textures earth,mixed]
+    python docs/make_terrain_gallery.py [--families blobs,natural,dem,mixed] [--textures all]
+        [--sun-textures earth,mixed]
 """
 
 from __future__ import annotations
