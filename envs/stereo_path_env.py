@@ -123,7 +123,8 @@ class StereoPathEnv(gym.Env):
       ``near_limit_band_deg``, ``ditch_width_m``, ``ditch_depth_m``, ``rough_step_scale``; defaults give
       the same scenes); a family's own field set away from its default in another family raises
       (``config.FAMILY_FIELDS``; before, it was ignored), and presets drop their blob fields there. New
-      family ``terrain="mixed"`` (natural relief with the blobs' hills and pits).
+      family ``terrain="mixed"`` (natural relief with the blobs' hills and pits). The natural relief's ridge
+      crests are rounded (``terrain_natural.RIDGE_ROUNDING``): natural (and mixed) scenes of a seed change.
     - v0: initial release. Additions that keep the default contract: ``render_mode="human"``,
       render size options, per-instance ``render_fps``, ``survey_in_observation``, JSON-safe spec, pickling.
     - v0 (unreleased, same id): ``success`` requires no collision and ``reached_goal`` is the old

@@ -2,7 +2,8 @@
 
 Noise method: fractional Brownian motion (fBm) as a sum of octaves of lattice value noise (random
 values on a coarse lattice, bicubically interpolated; each octave doubles the frequency and scales
-the amplitude by a persistence factor), and "ridged" noise ``(1 - |n|)^2`` for sharp crests, after
+the amplitude by a persistence factor), and "ridged" noise ``(1 - |n|)^2`` for crests (their kink
+rounded at the UGV's scale, :data:`RIDGE_ROUNDING`), after
 F. K. Musgrave, C. E. Kolb and R. S. Mace, "The synthesis and rendering of eroded fractal terrains",
 SIGGRAPH 1989, and Musgrave's chapters in D. S. Ebert et al., *Texturing and Modeling: A Procedural
 Approach* (3rd ed., 2003), ch. 16 (fBm and ridged multifractal terrain). Lattice noise is Perlin's
@@ -139,6 +140,18 @@ def planar_part(x_m: np.ndarray, tan_slope: float, height_m: float, fillet_m: fl
     run, b = _run_and_blend(tan_slope, height_m, fillet_m)
     x = np.asarray(x_m, dtype=float)
     return (x > b) & (x < run - b)
+#: rounding of the ridged noise's crest, in units of the noise (:func:`smooth_abs`): ``(1 - |n|)^2`` has a
+#: kink wherever n crosses 0, a crest line one cell wide that the vehicle rule fails (the nose's approach
+#: check) and no stereo map resolves -- on natural relief without its local features, 0.4-2.9 % of the arena
+#: (10 seeds), thin lines across it that every route had to cross. Rounded at 0.2, 0-0.1 %.
+RIDGE_ROUNDING = 0.2
+
+
+def smooth_abs(x: np.ndarray, rounding: float) -> np.ndarray:
+    """``|x|`` with its kink at 0 rounded: ``sqrt(x^2 + r^2) - r`` (0 at 0, C-infinity, |x| - r far from 0)."""
+    return np.sqrt(x * x + rounding * rounding) - rounding
+
+
 def natural_heights(cfg: StereoPathConfig, rng: np.random.Generator,
                     features: dict[str, list] | None = None) -> np.ndarray:
     """One natural relief [m] on the (n, n) grid (median 0; see the module doc).
@@ -163,7 +176,7 @@ def natural_heights(cfg: StereoPathConfig, rng: np.random.Generator,
 
     # large-scale relief: fBm + ridges + valleys, scaled to the drawn span
     base = fbm(rng, n, lattice, 4, 0.45)
-    ridged = (1.0 - np.abs(value_noise(rng, n, lattice) / 1.5).clip(0, 1)) ** 2
+    ridged = (1.0 - smooth_abs(value_noise(rng, n, lattice) / 1.5, RIDGE_ROUNDING).clip(0, 1)) ** 2
     big = base / (np.ptp(base) + 1e-12) + float(rng.uniform(0.3, 0.6)) * ridged
     for _ in range(_randint(rng, cfg.n_valleys)):  # valleys along random curves (two joined segments)
         p = rng.uniform(-half, half, size=(3, 2))
