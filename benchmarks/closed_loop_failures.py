@@ -86,8 +86,8 @@ def main() -> int:
         # where the grid stood: the distance from each entry to its nearest vehicle-grid cell, how much of the
         # truth obstacle entered (its 8-connected component) the grid marked, and how far the UGV was off its
         # planned path (tracking) -- a missed feature, an edge misplaced, or a path not followed
-        comp_n, comp = cv2.connectedComponents((truth.kind == HILL).astype(np.uint8) | (truth.kind == PIT), 8)
-        gxs, gys = scene.grid.centres_m()
+        _, comp = cv2.connectedComponents((truth.kind == HILL).astype(np.uint8) | (truth.kind == PIT), 8)
+        gxs, _ = scene.grid.centres_m()
         if veh is not None and veh.any():
             vdist_cells = cv2.distanceTransform((~np.asarray(veh, bool)).astype(np.uint8), cv2.DIST_L2, 5)
         else:

@@ -188,7 +188,7 @@ class StereoPathConfig:
     terrain: str = "blobs"
     terrain_relief_m: Range = (0.3, 0.6)  # [m] relief span of natural/dem scenes, drawn per episode
     # the natural family's local features (envs/terrain_natural.py), counts drawn per episode; they apply to
-    # terrain="natural" only (elsewhere they must stay at these defaults, which are the family as introduced)
+    # terrain="natural" and "mixed" only (elsewhere they must stay at these defaults, the family as introduced)
     n_valleys: IntRange = (1, 2)  # valleys carved along random curves
     n_plateaus: IntRange = (1, 2)  # plateaus ending in cliffs, each with a ramp up to its top
     n_mounds: IntRange = (2, 3)  # truncated cones whose flanks lie near the climbable slope

@@ -140,6 +140,8 @@ def planar_part(x_m: np.ndarray, tan_slope: float, height_m: float, fillet_m: fl
     run, b = _run_and_blend(tan_slope, height_m, fillet_m)
     x = np.asarray(x_m, dtype=float)
     return (x > b) & (x < run - b)
+
+
 #: rounding of the ridged noise's crest, in units of the noise (:func:`smooth_abs`): ``(1 - |n|)^2`` has a
 #: kink wherever n crosses 0, a crest line one cell wide that the vehicle rule fails (the nose's approach
 #: check) and no stereo map resolves -- on natural relief without its local features, 0.4-2.9 % of the arena
