@@ -299,8 +299,9 @@ class StereoPathConfig:
         """Shape, dtype, finiteness, size limit and span of a user heightmap; stores a private copy.
 
         The copy (read-only) is taken here, so changing the caller's array after ``make`` changes
-        nothing. A heightmap scene places start and goal itself (at least half the arena apart), so
-        ``start_goal_separation_m`` does not apply to it.
+        nothing. A heightmap scene places start and goal itself (at least half the arena apart) and
+        nothing else, so the generator's fields (:data:`HEIGHTMAP_UNUSED`: the feature counts and sizes,
+        ``n_distractors``, ``start_goal_separation_m``) must keep their defaults.
         """
         if self.heightmap is not None and self.heightmap_path is not None:
             raise ValueError("heightmap_path: give heightmap (an array) or heightmap_path (a file), not both")
@@ -310,6 +311,11 @@ class StereoPathConfig:
         if self.terrain != "blobs":
             raise ValueError(f"terrain={self.terrain!r}: a user heightmap replaces the generator; leave terrain at "
                              "'blobs' (the default) with heightmap / heightmap_path")
+        defaults = {f.name: f.default for f in dataclasses.fields(self)}
+        for name in HEIGHTMAP_UNUSED:
+            if getattr(self, name) != defaults[name]:
+                raise ValueError(f"{name}={getattr(self, name)!r} does not apply to a user heightmap (the scene is the "
+                                 f"map with a start and a goal on it): leave it at its default {defaults[name]!r}")
         from_file = self.heightmap_path is not None
         if from_file:  # read (cached) here to check it; the array stays in the file, the config keeps the path
             from stereopath.envs.terrain_dem import load_elevation
@@ -542,6 +548,15 @@ FAMILY_FIELDS: dict[str, tuple[str, ...]] = {
 }
 
 
+#: fields a user heightmap scene does not read (``terrain.from_heightmap`` places the start and the goal on
+#: the map and nothing else): with ``heightmap`` / ``heightmap_path`` they must keep their defaults
+#: (``difficulty`` presets drop them from their own definition there)
+HEIGHTMAP_UNUSED = ("n_hills", "n_pits", "n_blocks", "n_walls", "n_distractors", "relief_radius_m", "hill_height_m",
+                    "pit_depth_m", "flank_slope_deg", "block_size_m", "block_height_m", "wall_length_m",
+                    "wall_thickness_m", "ground_relief_m", "p_relief_on_line", "p_box_on_line",
+                    "start_goal_separation_m")
+
+
 def preset(difficulty: str = "default", **overrides: Any) -> StereoPathConfig:
     """The config of a difficulty preset, with ``overrides`` applied (unknown keys: ``TypeError``)."""
     if difficulty not in DIFFICULTIES:
@@ -566,6 +581,8 @@ def preset(difficulty: str = "default", **overrides: Any) -> StereoPathConfig:
                     n_blocks=(2, 3), n_walls=(0, 1), camera_jitter_m=0.01, camera_jitter_deg=0.1)
     family = overrides.get("terrain", "blobs")
     base = {k: v for k, v in base.items() if family in FAMILY_FIELDS.get(k, (family,))}
+    if overrides.get("heightmap") is not None or overrides.get("heightmap_path") is not None:
+        base = {k: v for k, v in base.items() if k not in HEIGHTMAP_UNUSED}
     base["difficulty"] = difficulty
     base.update(overrides)
     return StereoPathConfig(**base)

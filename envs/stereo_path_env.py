@@ -122,7 +122,8 @@ class StereoPathEnv(gym.Env):
       fields (``n_valleys``, ``n_plateaus``, ``n_mounds``, ``n_ditches``, ``n_rough_patches``,
       ``near_limit_band_deg``, ``ditch_width_m``, ``ditch_depth_m``, ``rough_step_scale``; defaults give
       the same scenes); a family's own field set away from its default in another family raises
-      (``config.FAMILY_FIELDS``; before, it was ignored), and presets drop their blob fields there. New
+      (``config.FAMILY_FIELDS``; before, it was ignored), and presets drop their blob fields there; so
+      does a generator field with a user heightmap (``config.HEIGHTMAP_UNUSED``). New
       family ``terrain="mixed"`` (natural relief with the blobs' hills and pits). The natural relief's ridge
       crests are rounded (``terrain_natural.RIDGE_ROUNDING``): natural (and mixed) scenes of a seed change.
     - v0: initial release. Additions that keep the default contract: ``render_mode="human"``,

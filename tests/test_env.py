@@ -189,7 +189,7 @@ def test_user_heightmap_is_classified_by_slope_and_step():
     yy, xx = np.mgrid[0:n, 0:n]
     h -= 0.6 * ((xx - 95) ** 2 + (yy - 95) ** 2 < 10**2)  # a pit
     env = gym.make("StereoPath-v0", heightmap=h, heightmap_cell_m=cell, arena_size_m=(n - 1) * cell,
-                   altitude_m=10.0, n_distractors=0, **SMALL)
+                   altitude_m=10.0, **SMALL)
     env.reset(seed=0)
     gt = env.unwrapped.ground_truth()
     assert gt.kind[50, 50] == HILL and gt.kind[95, 95] == PIT and gt.kind[10, 10] == GROUND

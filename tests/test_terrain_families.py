@@ -283,6 +283,14 @@ def test_a_family_field_outside_its_family_is_an_error_not_ignored() -> None:
             StereoPathConfig(**kw)
     # a preset's own blobs fields are dropped for another family (hard's n_hills does not apply to natural);
     # its other fields stay
+    # a user heightmap is the scene: the generator's fields would be ignored, so they are refused; a
+    # preset's own are dropped
+    flat = dict(heightmap=np.zeros((161, 161)), heightmap_cell_m=0.0625)
+    for name, value in (("n_distractors", 0), ("n_blocks", (2, 2)), ("start_goal_separation_m", (5.0, 6.0))):
+        with pytest.raises(ValueError, match=f"^{name}=.*does not apply to a user heightmap"):
+            StereoPathConfig(**flat, **{name: value})
+    on_map = preset("hard", **flat)
+    assert on_map.n_blocks == StereoPathConfig().n_blocks and on_map.n_distractors == StereoPathConfig().n_distractors
     hard = preset("hard", terrain="natural")
     assert hard.n_hills == StereoPathConfig().n_hills and hard.n_blocks == preset("hard").n_blocks
     assert preset("hard").n_hills == (2, 3)
@@ -435,7 +443,7 @@ def test_heightmap_offset_gives_the_same_scene_and_pixels() -> None:
     runs = []
     for offset, datum in ((0.0, None), (3.0, None), (300.0, None), (300.0, 300.0)):
         env = gym.make("StereoPath-v0", heightmap=h + offset, heightmap_cell_m=0.0625, heightmap_datum_m=datum,
-                       n_distractors=0, **SMALL)
+                       **SMALL)
         obs, _ = env.reset(seed=3)
         gt = env.unwrapped.ground_truth()
         runs.append((obs["left"].astype(int), gt))
