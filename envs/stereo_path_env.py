@@ -125,7 +125,8 @@ class StereoPathEnv(gym.Env):
       (``config.FAMILY_FIELDS``; before, it was ignored), and presets drop their blob fields there; so
       does a generator field with a user heightmap (``config.HEIGHTMAP_UNUSED``). New
       family ``terrain="mixed"`` (natural relief with the blobs' hills and pits). The natural relief's ridge
-      crests are rounded (``terrain_natural.RIDGE_ROUNDING``): natural (and mixed) scenes of a seed change.
+      crests are rounded (``terrain_natural.RIDGE_ROUNDING``) and so are the valleys' bends
+      (``VALLEY_BEND_ROUNDING_M``): natural (and mixed) scenes of a seed change.
     - v0: initial release. Additions that keep the default contract: ``render_mode="human"``,
       render size options, per-instance ``render_fps``, ``survey_in_observation``, JSON-safe spec, pickling.
     - v0 (unreleased, same id): ``success`` requires no collision and ``reached_goal`` is the old

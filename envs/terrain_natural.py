@@ -154,6 +154,18 @@ def smooth_abs(x: np.ndarray, rounding: float) -> np.ndarray:
     return np.sqrt(x * x + rounding * rounding) - rounding
 
 
+#: rounding [m] of a valley's bend: its axis is two joined segments, and the distance to the nearer one
+#: kinks along the bend's bisector, a crease line in the valley's flank (:func:`smooth_min`)
+VALLEY_BEND_ROUNDING_M = 0.4
+
+
+def smooth_min(a: np.ndarray, b: np.ndarray, k: float) -> np.ndarray:
+    """``min(a, b)`` with its kink where a = b rounded over ``|a - b| < k`` (the polynomial smooth minimum:
+    a quadratic blend, C1, at most k / 4 below the minimum, equal to it where |a - b| >= k)."""
+    h = np.clip(0.5 + 0.5 * (b - a) / k, 0.0, 1.0)
+    return b * (1.0 - h) + a * h - k * h * (1.0 - h)
+
+
 def natural_heights(cfg: StereoPathConfig, rng: np.random.Generator,
                     features: dict[str, list] | None = None) -> np.ndarray:
     """One natural relief [m] on the (n, n) grid (median 0; see the module doc).
@@ -183,7 +195,9 @@ def natural_heights(cfg: StereoPathConfig, rng: np.random.Generator,
     for _ in range(_randint(rng, cfg.n_valleys)):  # valleys along random curves (two joined segments)
         p = rng.uniform(-half, half, size=(3, 2))
         width = float(rng.uniform(0.8, 1.6))
-        d = np.minimum(_segment_distance(xs, ys, p[0], p[1])[0], _segment_distance(xs, ys, p[1], p[2])[0])
+        # the distance to the nearer segment, its kink along the bend's bisector rounded (a crease there too)
+        d = smooth_min(_segment_distance(xs, ys, p[0], p[1])[0], _segment_distance(xs, ys, p[1], p[2])[0],
+                       VALLEY_BEND_ROUNDING_M)
         # a smooth (C1) profile: the slope is zero on the axis and at the rim, so the valley meets the
         # ground without a crease (a clipped parabola left a crease at the rim that the body check reads
         # as a line the UGV's nose cannot cross, invisible in a stereo map)

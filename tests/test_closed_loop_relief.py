@@ -42,10 +42,10 @@ def _family(name: str) -> dict:
     return {"terrain": "dem", "dem_path": str(path)}
 
 
-#: (family, map, seed): successes of the default pipeline; episodes that end in a pit the depth-blind
-#: map cannot see (natural seed 12, dem seed 28)
+#: (family, map, seed): successes of the default pipeline; episodes that end in a pit (a pit cell the
+#: stereo map misses on natural seed 14, a pit the depth-blind map cannot see on dem seed 28)
 SUCCESS = (("natural", "stereo", 0), ("natural", "stereo", 16), ("dem", "stereo", 4), ("dem", "stereo", 6))
-INTO_A_PIT = (("natural", "image", 12), ("dem", "image", 28))
+INTO_A_PIT = (("natural", "stereo", 14), ("dem", "image", 28))
 
 
 def _episode(job: tuple[dict, str, int]) -> dict:

@@ -266,6 +266,26 @@ def test_mixed_is_natural_relief_with_the_blobs_hills_and_pits_on_it() -> None:
     assert tuple(terrain.choices) == TERRAIN_FAMILIES
 
 
+def test_natural_large_scale_relief_has_no_crease_lines() -> None:
+    # the relief without its local features (valleys kept) is gentle ground: the ridged noise's crests and the
+    # valleys' bends are rounded, so no one-cell line fails the vehicle rule (with the kinks: 0.4-2.9 % of the
+    # arena on these seeds, nearly all the nose's approach check)
+    from stereopath.envs.terrain_natural import smooth_abs, smooth_min
+
+    cfg = StereoPathConfig(terrain="natural", n_plateaus=(0, 0), n_mounds=(0, 0), n_ditches=(0, 0),
+                           n_rough_patches=(0, 0), n_blocks=(0, 0), n_walls=(0, 0))
+    shares = [float(np.mean(generate(cfg, np.random.default_rng(s), UGV_FOOTPRINT_RADIUS_M).kind != GROUND))
+              for s in range(8)]
+    assert max(shares) < 0.005 and np.mean(shares) < 0.002, shares
+    x = np.linspace(-1.0, 1.0, 201)
+    assert np.allclose(smooth_abs(x, 0.2)[np.abs(x) > 0.9], np.abs(x)[np.abs(x) > 0.9] - 0.2, atol=0.03)
+    assert smooth_abs(np.zeros(1), 0.2)[0] == 0.0 and np.all(np.abs(np.diff(smooth_abs(x, 0.2), 2)) < 0.01)
+    m = smooth_min(x, np.zeros_like(x), 0.4)
+    far = np.abs(x) >= 0.4
+    assert np.all(m <= np.minimum(x, 0.0) + 1e-12) and np.allclose(m[far], np.minimum(x, 0.0)[far])
+    assert np.min(m - np.minimum(x, 0.0)) >= -0.1 - 1e-12  # at most k / 4 below
+
+
 def test_a_family_field_outside_its_family_is_an_error_not_ignored() -> None:
     from stereopath.envs.config import preset
 
