@@ -27,7 +27,7 @@ import stereopath  # noqa: F401  (registers StereoPath-v0)
 from stereopath.bench import parse_seeds
 from stereopath.envs.terrain import HILL, PIT
 from stereopath.episode import run_episode
-from stereopath.episode_cmd import UsageError, add_terrain_options, terrain_overrides
+from stereopath.episode_cmd import add_terrain_options, benchmark_terrain
 from stereopath.vehicle import REASON_NAMES, VehicleCapability, traversable
 
 
@@ -53,12 +53,7 @@ def main() -> int:
     ap.add_argument("--planner", default="image_based")
     ap.add_argument("--seeds", default="0-9", help="e.g. 0-19 or 1,4,7")
     args = ap.parse_args()
-    if args.terrain is None and args.dem is None and args.heightmap is None:
-        args.terrain = "natural"
-    try:
-        kw: dict = terrain_overrides(args, {}, "default")
-    except UsageError as err:
-        ap.error(str(err))
+    kw = benchmark_terrain(ap, args, "natural")
     by_reason: collections.Counter[str] = collections.Counter()
     by_seen: collections.Counter[str] = collections.Counter()
     for seed in parse_seeds(args.seeds):

@@ -23,7 +23,7 @@ from concurrent.futures import ProcessPoolExecutor
 from multiprocessing import get_context
 
 from stereopath.bench import parse_seeds
-from stereopath.episode_cmd import UsageError, add_terrain_options, terrain_overrides
+from stereopath.episode_cmd import add_terrain_options, benchmark_terrain
 
 
 def _run(job: tuple[int, dict, dict]) -> dict:
@@ -41,12 +41,7 @@ def main() -> int:
     ap.add_argument("--margins", default="0.19", help="vehicle grid margins [m], comma-separated")
     ap.add_argument("--workers", type=int, default=2)
     args = ap.parse_args()
-    if args.terrain is None and args.dem is None and args.heightmap is None:
-        args.terrain = "natural"
-    try:
-        env_kwargs: dict = terrain_overrides(args, {}, "default")
-    except UsageError as err:
-        ap.error(str(err))
+    env_kwargs = benchmark_terrain(ap, args, "natural")
     try:
         margins = [float(m) for m in args.margins.split(",") if m.strip()]
     except ValueError:

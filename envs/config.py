@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -311,11 +311,9 @@ class StereoPathConfig:
         if self.terrain != "blobs":
             raise ValueError(f"terrain={self.terrain!r}: a user heightmap replaces the generator; leave terrain at "
                              "'blobs' (the default) with heightmap / heightmap_path")
-        defaults = {f.name: f.default for f in dataclasses.fields(self)}
-        for name in HEIGHTMAP_UNUSED:
-            if getattr(self, name) != defaults[name]:
-                raise ValueError(f"{name}={getattr(self, name)!r} does not apply to a user heightmap (the scene is the "
-                                 f"map with a start and a goal on it): leave it at its default {defaults[name]!r}")
+        for name, value, default in self._changed(HEIGHTMAP_UNUSED):
+            raise ValueError(f"{name}={value!r} does not apply to a user heightmap (the scene is the map with a "
+                             f"start and a goal on it): leave it at its default {default!r}")
         from_file = self.heightmap_path is not None
         if from_file:  # read (cached) here to check it; the array stays in the file, the config keeps the path
             from stereopath.envs.terrain_dem import load_elevation
@@ -366,17 +364,20 @@ class StereoPathConfig:
             tex.setflags(write=False)
             object.__setattr__(self, "heightmap_texture", tex)
 
+    def _changed(self, names: Sequence[str]) -> list[tuple[str, Any, Any]]:
+        """(name, value, default) of each field of ``names`` set away from its dataclass default."""
+        defaults = {f.name: f.default for f in dataclasses.fields(self)}
+        return [(n, getattr(self, n), defaults[n]) for n in names if getattr(self, n) != defaults[n]]
+
     def _validate_terrain_family(self) -> None:
         """``dem_path`` goes with ``terrain="dem"`` (and must name a readable DEM), and only with it; a
         family's own fields (:data:`FAMILY_FIELDS`) differ from their defaults only in that family (a
         field the generator would not read is an error, not silently ignored)."""
-        defaults = {f.name: f.default for f in dataclasses.fields(self)}
-        for name, families in FAMILY_FIELDS.items():
-            value = getattr(self, name)
-            if self.terrain not in families and value != defaults[name]:
-                allowed = " or ".join(repr(f) for f in families)
-                raise ValueError(f"{name}={value!r} applies to terrain={allowed} only, not terrain={self.terrain!r}: "
-                                 f"leave it at its default {defaults[name]!r}")
+        foreign = [name for name, families in FAMILY_FIELDS.items() if self.terrain not in families]
+        for name, value, default in self._changed(foreign):
+            allowed = " or ".join(repr(f) for f in FAMILY_FIELDS[name])
+            raise ValueError(f"{name}={value!r} applies to terrain={allowed} only, not terrain={self.terrain!r}: "
+                             f"leave it at its default {default!r}")
         if self.terrain == "dem":
             if self.dem_path is None:
                 raise ValueError("dem_path=None: terrain='dem' needs dem_path, a DEM file (.npy, .npz, GeoTIFF/PNG)")

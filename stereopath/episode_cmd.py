@@ -65,6 +65,19 @@ def add_terrain_options(p: argparse.ArgumentParser) -> None:
                    help="the DEM of --terrain dem (.npy, .npz, GeoTIFF/PNG; implies --terrain dem); field dem_path")
 
 
+def benchmark_terrain(ap: argparse.ArgumentParser, args: argparse.Namespace, default_terrain: str) -> dict[str, Any]:
+    """The env keywords of a benchmark's terrain options (:func:`add_terrain_options`) at the default
+    difficulty; ``--terrain`` is ``default_terrain`` when no terrain option is given. A bad option exits
+    through ``ap.error`` (status 2), naming it."""
+    if args.terrain is None and args.dem is None and args.heightmap is None:
+        args.terrain = default_terrain
+    try:
+        return terrain_overrides(args, {}, "default")
+    except UsageError as err:
+        ap.error(str(err))
+        raise  # ap.error exits; for the type checker
+
+
 def terrain_overrides(args: argparse.Namespace, overrides: dict[str, Any], difficulty: str) -> dict[str, Any]:
     """``overrides`` with the fields the terrain options stand for (a field given twice: UsageError).
 
