@@ -1,63 +1,54 @@
-"""The env's vehicle-aware truth against PyBullet: drive the real UGV over sampled patches at every heading.
+"""The env's heading-aware truth against PyBullet, drive by drive: the real UGV over sampled patches.
 
-**Semantics.** The env's truth map (``classify_heightmap`` with the env's default config: the rule of
-``stereopath/vehicle.py`` at ``ugv_climbable_slope_deg`` / ``ugv_climbable_step_m``) marks a cell
-untraversable when the UGV centred there fails at ONE of the rule's 8 headings (0, 45, ..., 315 deg).
-So each patch is driven at every one of those headings (or at a representative of each class of
-headings that a symmetry of the patch makes equivalent, below), and the patch is *physically
-traversable* iff every drive passes; it is *truth-traversable* iff every cell the centre crosses on
-those drives is ground in the env's truth map of the patch. The two are compared.
+**What is compared, per drive.** A drive is the real UGV (``assets/ugv.urdf`` through
+:class:`~stereopath.envs.sim.Sim`, the env's wheel motors, friction and solver settings) spawned settled
+1.2 m before a line's midpoint and driven 2.4 m along it at 0.3 m/s (wheel velocity targets; a
+P-controller holds the line and the heading). Its **physics verdict** is pass or fail (below), with the
+place where it failed. Its **rule verdict** is :func:`stereopath.vehicle.traversable_by_heading` at the
+drive's own heading (the env's capability: ``ugv_climbable_slope_deg`` / ``ugv_climbable_step_m``) on
+the cells the centre crosses; ``truth16`` is the env's truth as scoring reads it (the nearest of its 16
+headings). They **agree** when both pass, or when both fail and the physical failure happened within
+``CLAIM_RADIUS_M`` (0.3 m) of a cell the rule fails on that drive (a failure elsewhere is a
+disagreement). The headline is the confusion matrix over drives, per family and per boundary class.
 
-**Patches**: 3.5 x 3.5 m height grids at the env's 0.0625 m cell, the feature at the centre.
-**Drives**: the real UGV (``assets/ugv.urdf`` through :class:`~stereopath.envs.sim.Sim`, the env's wheel
-motors, friction and solver settings) spawned settled 1.2 m before the centre, then driven 2.4 m
-straight through it at 0.3 m/s (wheel velocity targets; a P-controller holds the line and the heading).
+**Drives per patch**: the fixed headings of its symmetry class (below; chosen without the rule) and
+``--random`` drives whose heading (uniform in [0, 360) deg) and lane (uniform in +-``LANE_MAX_M``) are
+drawn from the run's generator, at least as many as the fixed ones; every lane keeps the spawn pose and
+the end pose (with the footprint) inside the patch.
 
-**Symmetry** (drives of a class are equivalent; one representative is driven):
-- ``x1d`` features whose heights depend on x only (ramp, smooth ramp, step, ditch, ridge): the mirror
-  y -> -y maps the grid, the feature and the UGV (left-right symmetric: wheels at +-y, caster on the
-  axis) onto themselves, so heading t and -t are equivalent: 0, 45 (= 315), 135 (= 225) and 180 are
-  driven across the feature. A drive at 90 (= 270) runs along the contours and samples one x only, so
-  it is driven on the centre lane and on up to three lanes at the x where the rule fails at 90 or 270
-  deg (the least, median and largest such x on the centre row): the map's claims at those headings are
-  driven where it makes them;
-- ``plane_y`` (a cross slope, heights from y only): x -> -x and translation: 0 (= 180), 45 (= 135),
-  90, 225 (= 315), 270;
-- ``d4`` (a mound centred on a grid node: the square's 8 symmetries): 0 (= 90, 180, 270), 45 (= ...);
-- ``none`` (rough patches, windows of scenes): all 8 headings.
-PyBullet triangulates each heightfield quad along one diagonal, which the mirrors do not preserve: the
-equivalence is exact for the rule and holds up to that triangulation in physics. On a 2-D patch a cell
-off the centre lies on the drives of two headings only (t and t + 180): the map's verdict there at the
-other headings is not driven; ``truth_pose`` (the rule at each drive's own heading on its own path)
-separates the rule's accuracy from that coverage.
+- ``x1d`` features whose heights depend on x only (ramp, smooth ramp, step, ditch, ridge): 0, 45, 90,
+  135 and 180 deg (the mirror y -> -y maps heading t to -t);
+- ``plane_y`` (a cross slope rising along y): 0, 45, 90, 225, 270;
+- ``d4`` (a mound on a grid node): 0, 22.5, 45;
+- ``none`` (rough patches, windows of scenes): 0, 45, ..., 315.
 
-**Truth per cell.** The truth compared is the rule's per-cell verdict at the env's capability, the
-cells ``classify_heightmap`` makes obstacles before its connectivity labelling (ground cut off from
-the main ground by obstacle cells is labelled hill/pit too): that labelling depends on the whole arena,
-and on a patch a line of rule cells across it cuts it in two, so it is reported (``truth_kind``) but not
-compared.
+**Patches** (``--families``; each ``(rng, n) -> list[Patch]`` in :data:`FAMILIES`): 3.5 x 3.5 m height
+grids, the feature at the centre. ``synthetic``: ``--per-kind`` of each of 8 features with their parameter
+drawn across where physics switches (slope kinds over the whole measured envelope +- 2 deg: 18.8-33.9 deg;
+steps 2.1-5.1 cm around the measured 3.1 cm (down) and 4.1 cm (up) switches; ramps within 3 deg of the
+~11.5 deg approach angle; ditches and ridges within 1 cm of the 4 cm clearance); ``blobs``, ``natural``,
+``dem`` (windows of the env's generated scenes of that family, every second one centred on a cell whose
+slope lies within 2 deg of the envelope: 18.8-33.9 deg); ``heightmap`` (windows of dem-family scenes
+generated at a cell drawn from 0.10-0.25 m, as a user's coarse heightmap: the truth refines them, PyBullet
+loads them as they are); ``--heightmap FILE --heightmap-cell-m M`` and ``--dem FILE`` add windows of any
+terrain (``file``). A patch is a **boundary** patch when its parameter lies in those bands (windows: the
+centred ones); ``--windows`` windows per scene family.
 
-A drive **passes** when the UGV reaches the end and none of these happens (checked every physics step):
-- *stall*: less than 0.10 m of progress in any 2.0 s window, or 3x the nominal time used;
-- *tip*: the body's up axis more than 40 deg from vertical;
-- *wheel contact lost*: a driven wheel without a contact point on the terrain for 0.25 s in a row;
-- *body contact*: the chassis box touching the terrain (a contact point <= 1 mm: high-centring, a nose or
-  tail strike) for 0.1 s in a row.
+A drive **fails** when one of the env's physical events happens (``envs.physical_events``, checked every
+physics step): *stall* (less than 0.10 m of progress in a 2.0 s window while driven, or 3x the nominal
+time used), *tip* (up axis more than 40 deg from vertical), *wheel contact lost* (a driven wheel without
+a terrain contact for 0.25 s), *body contact* (the chassis touching the terrain for 0.1 s); the place of a
+failure is the centre where the event's condition began.
 
-**Families** (``--families``; each ``(rng, n) -> list[Patch]`` in :data:`FAMILIES`): ``synthetic``
-(``--per-kind`` of each of 8 near-limit features, their parameter drawn within 3 deg of the slope
-limit, 1 cm of the step limit or 1 cm of the body clearance; ramps within 3 deg of the approach angle),
-``blobs``, ``natural`` (windows of the env's generated scenes of that family, half of them centred on a
-feature: a flank, ramp, mound, ditch or rough patch) and ``dem`` (windows of the env's dem family on the
-shipped HydroSHEDS DEM at the config's relief), ``--windows`` each.
-
-    python benchmarks/truth_vs_physics.py --per-kind 16 --windows 24 --seed 0 --out docs/results/truth_vs_physics
+    python benchmarks/truth_vs_physics.py --per-kind 12 --windows 16 --random 8 --seed 0 \
+        --out docs/results/truth_vs_physics
 """
 
 from __future__ import annotations
 
 import argparse
 import csv
+import json
 import math
 import os
 import sys
@@ -71,8 +62,16 @@ import numpy as np
 
 from stereopath.envs.config import StereoPathConfig
 from stereopath.envs.sim import SOLVER_ITERATIONS, Sim, wheel_targets
-from stereopath.envs.terrain import GROUND, Terrain, classify_heightmap, generate
-from stereopath.vehicle import REASON_NAMES, VehicleCapability, approach_angle_deg, traversable
+from stereopath.envs.terrain import Terrain, generate, vehicle_capability
+from stereopath.envs.truth import vehicle_truth
+from stereopath.vehicle import (
+    REASON_NAMES,
+    SLOPE_ENVELOPE_DEG,
+    VehicleCapability,
+    approach_angle_deg,
+    heading_index,
+    traversable_by_heading,
+)
 
 CFG = StereoPathConfig()
 CELL_M = CFG.terrain_cell_m
@@ -85,65 +84,59 @@ TIP_DEG = 40.0
 WHEEL_LOSS_S = 0.25
 BODY_CONTACT_S = 0.1
 CONTACT_M = 0.001  # a contact point closer than this counts as touching
-ALL8 = [(float(h), 0.0) for h in range(0, 360, 45)]
-DRIVES: dict[str, list[tuple[float, float]]] = {
-    "x1d": [(0.0, 0.0), (45.0, 0.0), (135.0, 0.0), (180.0, 0.0), (90.0, 0.0)],  # + lanes at 90 (x1d_drives)
-    "plane_y": [(0.0, 0.0), (45.0, 0.0), (90.0, 0.0), (225.0, 0.0), (270.0, 0.0)],
-    "d4": [(0.0, 0.0), (45.0, 0.0)],
-    "none": ALL8,
+CLAIM_RADIUS_M = 0.3  # a physical failure agrees with the rule's when it lies this close to a failing cell
+LANE_MAX_M = 0.5  # random lanes are drawn in +- this [m]
+EDGE_KEEP_M = 0.35  # drive ends keep this far from the patch edge (footprint radius 0.29 m + margin)
+ENV_MIN, ENV_MAX = min(SLOPE_ENVELOPE_DEG), max(SLOPE_ENVELOPE_DEG)
+SLOPE_BAND = (ENV_MIN - 2.0, ENV_MAX + 2.0)  # slopes within 2 deg of where physics switches at some heading
+FIXED: dict[str, list[float]] = {
+    "x1d": [0.0, 45.0, 90.0, 135.0, 180.0],
+    "plane_y": [0.0, 45.0, 90.0, 225.0, 270.0],
+    "d4": [0.0, 22.5, 45.0],
+    "none": [float(h) for h in range(0, 360, 45)],
 }
 
 
 def env_capability(cfg: StereoPathConfig = CFG) -> VehicleCapability:
-    """The rule's limits the env's truth uses (``classify_heightmap``: one climbable slope for pitch and roll)."""
-    s = cfg.ugv_climbable_slope_deg
-    return VehicleCapability(climbable_slope_deg=s, climbable_roll_deg=s, climbable_step_m=cfg.ugv_climbable_step_m)
+    """The rule's limits the env's truth uses (``envs.terrain.vehicle_capability`` of the config)."""
+    return vehicle_capability(cfg.ugv_climbable_slope_deg, cfg.ugv_climbable_step_m)
 
 
 @dataclass
 class Patch:
     family: str
     kind: str
-    heights_m: np.ndarray  # (rows ~ y, cols ~ x), SIDE_M square, the feature at the centre
+    heights_m: np.ndarray  # (rows ~ y, cols ~ x), about SIDE_M square, the feature at the centre
     params: dict = field(default_factory=dict)
-    near_limit: str = ""  # "slope" / "step" / "clearance" / "approach" when a parameter lies near its limit
-    symmetry: str = "none"  # a key of DRIVES
-    drives: list[tuple[float, float]] | None = None  # (heading [deg], lane [m]); None = DRIVES[symmetry]
+    boundary: str = ""  # "slope" / "step" / "clearance" / "approach" when a parameter lies near a switch
+    symmetry: str = "none"  # a key of FIXED
+    cell_m: float = CELL_M
 
-    def __post_init__(self) -> None:
-        if self.drives is None:
-            self.drives = x1d_drives(self.heights_m) if self.symmetry == "x1d" else list(DRIVES[self.symmetry])
+    @property
+    def side_m(self) -> float:
+        return (self.heights_m.shape[0] - 1) * self.cell_m
 
 
-def grid(side_m: float = SIDE_M) -> tuple[np.ndarray, np.ndarray]:
-    n = int(round(side_m / CELL_M)) + 1
-    c = -side_m / 2 + CELL_M * np.arange(n)
+def grid(side_m: float = SIDE_M, cell_m: float = CELL_M) -> tuple[np.ndarray, np.ndarray]:
+    n = int(round(side_m / cell_m)) + 1
+    c = -(n - 1) * cell_m / 2 + cell_m * np.arange(n)
     return np.meshgrid(c, c)
 
 
-def x1d_drives(heights: np.ndarray, cfg: StereoPathConfig | None = None) -> list[tuple[float, float]]:
-    """The x1d drives: 0, 45, 135, 180 and 90 on the centre lane, plus 90 on up to three lanes at the x
-    where the env's rule fails at 90 or 270 deg on the centre row (lane = -x: the lane is to the left)."""
-    ok, _ = traversable(heights, CELL_M, env_capability(cfg or CFG), headings_rad=[0.5 * math.pi, 1.5 * math.pi])
-    X, _ = grid()
-    row = heights.shape[0] // 2
-    bad_x = np.sort(X[row][~ok[row] & (np.abs(X[row]) <= SIDE_M / 2 - 0.5)])
-    lanes = sorted({float(bad_x[i]) for i in ((0, len(bad_x) // 2, -1) if len(bad_x) else ())} - {0.0})
-    return list(DRIVES["x1d"]) + [(90.0, -x) for x in lanes]
-
-
 # --- patch sources ---------------------------------------------------------------------------------
-def _near(kind: str, value: float, limit: float, band: float) -> str:
-    return kind if abs(value - limit) <= band else ""
+def _in(value: float, lo: float, hi: float, name: str) -> str:
+    return name if lo <= value <= hi else ""
 
 
 SYNTHETIC_KINDS = ("ramp", "smooth_ramp", "cross_slope", "step", "ditch", "ridge", "rough", "mound")
+STEP_SWITCH_M = (0.031, 0.041)  # measured: a 3.1 cm step down and a 4.1 cm step up stop the UGV (committed run)
 
 
 def synthetic(rng: np.random.Generator, n: int) -> list[Patch]:
-    """Near-limit features at the patch centre; ``n`` split evenly over :data:`SYNTHETIC_KINDS`."""
+    """Features at the patch centre, their parameter across where physics switches; ``n`` split evenly
+    over :data:`SYNTHETIC_KINDS`."""
     cap = env_capability()
-    slope, step, clear = cap.climbable_slope_deg, cap.climbable_step_m, cap.ground_clearance_m
+    clear = cap.ground_clearance_m
     approach = approach_angle_deg()
     X, Y = grid()
     U = X  # the 1-D features vary along x (symmetry class x1d)
@@ -155,59 +148,59 @@ def synthetic(rng: np.random.Generator, n: int) -> list[Patch]:
             rise = float(rng.uniform(0.06, 0.12))
             run = rise / math.tan(math.radians(a))
             h = np.clip((U + run / 2) * math.tan(math.radians(a)), 0, rise)
-            p = Patch("synthetic", k, h, {"slope_deg": a, "rise_m": rise}, _near("approach", a, approach, 3.0), "x1d")
+            p = Patch("synthetic", k, h, {"slope_deg": a, "rise_m": rise}, "approach", "x1d")
         elif k == "smooth_ramp":  # a ramp whose ends are rounded (Gaussian, sigma 0.15 m), ~0.4 m rise,
             # its heights scaled so that its steepest slope is the one drawn
-            a = float(rng.uniform(slope - 3.0, slope + 3.0))
-            run = 0.4 / math.tan(math.radians(a))
-            h = np.clip((U + run / 2) * math.tan(math.radians(a)), 0, 0.4)
-            h = _steepest_at(cv2.GaussianBlur(h, (0, 0), sigmaX=0.15 / CELL_M, borderType=cv2.BORDER_REPLICATE), a)
-            p = Patch("synthetic", k, h, {"slope_deg": a, "rise_m": float(np.ptp(h))}, _near("slope", a, slope, 3.0),
-                      "x1d")
-        elif k == "cross_slope":  # a plane rising along y: pitch, roll and diagonal tilt at the 8 headings
-            a = float(rng.uniform(slope - 3.0, slope + 3.0))
-            h = Y * math.tan(math.radians(a))
-            p = Patch("synthetic", k, h, {"slope_deg": a}, _near("slope", a, slope, 3.0), "plane_y")
+            a = float(rng.uniform(*SLOPE_BAND))
+            p = Patch("synthetic", k, smooth_ramp(a, X), {"slope_deg": a}, "slope", "x1d")
+        elif k == "cross_slope":  # a plane rising along y
+            a = float(rng.uniform(*SLOPE_BAND))
+            p = Patch("synthetic", k, Y * math.tan(math.radians(a)), {"slope_deg": a}, "slope", "plane_y")
         elif k == "step":
-            s = float(rng.uniform(step - 0.01, step + 0.01))
+            s = float(rng.uniform(STEP_SWITCH_M[0] - 0.01, STEP_SWITCH_M[1] + 0.01))
             h = np.where(U >= 0.0, s, 0.0)
-            p = Patch("synthetic", k, h, {"step_m": s}, _near("step", s, step, 0.01), "x1d")
+            p = Patch("synthetic", k, h, {"step_m": s}, "step", "x1d")
         elif k == "ditch":  # a trench narrower than the UGV is long, its depth near the clearance
             w = float(rng.uniform(0.1, 0.35))
             d = float(rng.uniform(clear - 0.01, clear + 0.01))
             h = np.where(np.abs(U) <= w / 2, -d, 0.0)
-            p = Patch("synthetic", k, h, {"width_m": w, "depth_m": d},
-                      _near("clearance", d, clear, 0.01) or _near("step", d, step, 0.01), "x1d")
+            p = Patch("synthetic", k, h, {"width_m": w, "depth_m": d}, "clearance", "x1d")
         elif k == "ridge":  # a triangular ridge (sides 15-40 deg) whose crest is near the clearance
-            hr = float(rng.uniform(clear - 0.01, clear + 0.01))
+            hr = float(rng.uniform(clear - 0.03, clear + 0.01))
             side = float(rng.uniform(15.0, 40.0))
             h = np.clip(hr - np.abs(U) * math.tan(math.radians(side)), 0.0, None)
-            p = Patch("synthetic", k, h, {"height_m": hr, "side_deg": side}, _near("clearance", hr, clear, 0.01), "x1d")
-        elif k == "rough":  # smoothed noise over a 1.1 m disc, its largest step near the step limit
+            p = Patch("synthetic", k, h, {"height_m": hr, "side_deg": side},
+                      _in(hr, clear - 0.01, clear + 0.01, "clearance"), "x1d")
+        elif k == "rough":  # smoothed noise over a 1.1 m disc, its largest step 1-5 cm
             noise = cv2.GaussianBlur(rng.standard_normal(X.shape), (0, 0), 1.0)
             band = np.clip((1.1 - np.hypot(X, Y)) / 0.2, 0, 1)
-            target = float(rng.uniform(step - 0.01, step + 0.01))
+            target = float(rng.uniform(0.01, 0.05))
             h = noise * band
             s = max(float(np.max(np.abs(np.diff(h, axis=0)))), float(np.max(np.abs(np.diff(h, axis=1)))))
             h *= target / s
-            p = Patch("synthetic", k, h, {"max_step_m": target}, _near("step", target, step, 0.01), "none")
+            p = Patch("synthetic", k, h, {"max_step_m": target}, _in(target, 0.021, 0.051, "step"), "none")
         else:  # mound: a truncated cone (0.2-0.3 m high) with rounded foot and top (Gaussian, sigma 0.12 m):
-            # the flank's steepest slope (measured after rounding) near the slope limit, not a crease
-            a = float(rng.uniform(slope - 3.0, slope + 3.0))
+            # the flank's steepest slope (measured after rounding) across the envelope
+            a = float(rng.uniform(*SLOPE_BAND))
             height = float(rng.uniform(0.2, 0.3))
             radius = 0.3 + height / math.tan(math.radians(a))
             h = np.clip((radius - np.hypot(X, Y)) * math.tan(math.radians(a)), 0.0, height)
             h = _steepest_at(cv2.GaussianBlur(h, (0, 0), sigmaX=0.12 / CELL_M, borderType=cv2.BORDER_REPLICATE), a)
-            p = Patch("synthetic", k, h, {"slope_deg": a, "height_m": float(np.ptp(h))},
-                      _near("slope", a, slope, 3.0), "d4")
+            p = Patch("synthetic", k, h, {"slope_deg": a, "height_m": float(np.ptp(h))}, "slope", "d4")
         out.append(p)
     return out
 
 
-def _window(h: np.ndarray, rng: np.random.Generator, center_rc: tuple[int, int] | None = None) -> np.ndarray:
-    """A SIDE_M square window of ``h`` (around ``center_rc`` if given, inside ``h``), randomly transposed/flipped."""
-    X, _ = grid()
-    n = X.shape[0]
+def smooth_ramp(slope_deg: float, X: np.ndarray, cell_m: float = CELL_M) -> np.ndarray:
+    """A 0.4 m ramp rising along x, its ends rounded (Gaussian, sigma 0.15 m), steepest at ``slope_deg``."""
+    run = 0.4 / math.tan(math.radians(slope_deg))
+    h = np.clip((X + run / 2) * math.tan(math.radians(slope_deg)), 0, 0.4)
+    return _steepest_at(cv2.GaussianBlur(h, (0, 0), sigmaX=0.15 / cell_m, borderType=cv2.BORDER_REPLICATE),
+                        slope_deg, cell_m)
+
+
+def _window(h: np.ndarray, rng: np.random.Generator, n: int, center_rc: tuple[int, int] | None = None) -> np.ndarray:
+    """An ``n`` x ``n`` window of ``h`` (around ``center_rc`` if given, inside ``h``), randomly transposed/flipped."""
     if center_rc is None:
         r0, c0 = int(rng.integers(0, h.shape[0] - n)), int(rng.integers(0, h.shape[1] - n))
     else:
@@ -221,40 +214,45 @@ def _window(h: np.ndarray, rng: np.random.Generator, center_rc: tuple[int, int] 
     return np.ascontiguousarray(w - np.median(w), dtype=float)
 
 
-def _steepest_at(h: np.ndarray, slope_deg: float) -> np.ndarray:
+def _steepest_at(h: np.ndarray, slope_deg: float, cell_m: float = CELL_M) -> np.ndarray:
     """``h`` scaled so that its steepest central-difference slope is ``slope_deg``."""
-    return h * (math.tan(math.radians(slope_deg)) / math.tan(math.radians(float(np.max(_slope_deg(h))))))
+    return h * (math.tan(math.radians(slope_deg)) / math.tan(math.radians(float(np.max(_slope_deg(h, cell_m))))))
 
 
-def _slope_deg(h: np.ndarray) -> np.ndarray:
-    gy, gx = np.gradient(h, CELL_M)
+def _slope_deg(h: np.ndarray, cell_m: float = CELL_M) -> np.ndarray:
+    gy, gx = np.gradient(h, cell_m)
     return np.degrees(np.arctan(np.hypot(gx, gy)))
 
 
+def windows_of(heights: np.ndarray, cell_m: float, family: str, rng: np.random.Generator, n: int) -> list[Patch]:
+    """``n`` SIDE_M windows of one height grid; every second one centred on a cell whose slope lies in
+    :data:`SLOPE_BAND` (a boundary patch) when the grid has one, else anywhere."""
+    sl = _slope_deg(heights, cell_m)
+    m = int(round(SIDE_M / cell_m)) + 1
+    half = m // 2 + 2
+    inner = np.zeros(sl.shape, bool)
+    inner[half:-half, half:-half] = True
+    near = np.argwhere(inner & (sl >= SLOPE_BAND[0]) & (sl <= SLOPE_BAND[1]))
+    out: list[Patch] = []
+    for j in range(n):
+        if j % 2 == 0 and len(near):
+            rc = near[rng.integers(len(near))]
+            w = _window(heights, rng, m, (int(rc[0]), int(rc[1])))
+            out.append(Patch(family, "near_slope", w, {"relief_m": float(np.ptp(w)), "cell_m": cell_m,
+                                                       "centre_slope_deg": float(sl[rc[0], rc[1]])}, "slope",
+                             cell_m=cell_m))
+        else:
+            w = _window(heights, rng, m)
+            out.append(Patch(family, "window", w, {"relief_m": float(np.ptp(w)), "cell_m": cell_m}, cell_m=cell_m))
+    return out
+
+
 def _scene_windows(cfg: StereoPathConfig, family: str, rng: np.random.Generator, n: int) -> list[Patch]:
-    """Windows of the env's generated scenes (boxes left out: they are geometric, not the rule's);
-    every second one centred on a cell whose slope lies within 3 deg of the limit (a flank, ramp,
-    mound or ditch edge) when the scene has one, else anywhere."""
-    lim = cfg.ugv_climbable_slope_deg
+    """Windows of the env's generated scenes (boxes left out: they are geometric, not the rule's), 4 a scene."""
     out: list[Patch] = []
     while len(out) < n:
         t = generate(cfg, rng, 0.29)
-        sl = _slope_deg(t.heights_m)
-        m = int(round(SIDE_M / CELL_M)) // 2 + 2
-        inner = np.zeros(sl.shape, bool)
-        inner[m:-m, m:-m] = True
-        for j in range(4):
-            if len(out) >= n:
-                break
-            near = np.argwhere(inner & (np.abs(sl - lim) <= 3.0))
-            if j % 2 == 0 and len(near):
-                rc = near[rng.integers(len(near))]
-                w = _window(t.heights_m, rng, (int(rc[0]), int(rc[1])))
-                out.append(Patch(family, "near_slope", w, {"relief_m": float(np.ptp(w)),
-                                                           "centre_slope_deg": float(sl[rc[0], rc[1]])}, "slope"))
-            else:
-                w = _window(t.heights_m, rng)
-                out.append(Patch(family, "window", w, {"relief_m": float(np.ptp(w))}))
+        out += windows_of(t.heights_m, t.cell_size_m, family, rng, min(4, n - len(out)))
     return out
 
 
@@ -274,19 +272,50 @@ def external_dem() -> Path | None:
     return next((c for c in cands if c.exists()), None)
 
 
-def dem(rng: np.random.Generator, n: int) -> list[Patch]:
-    path = external_dem()
-    if path is None:
+def _dem_cfg(path: str | Path | None = None, **kw: object) -> StereoPathConfig:
+    p = path or external_dem()
+    if p is None:
         raise FileNotFoundError("the DEM (shared/external/dem/hydrosheds_dem.npy) is missing; set STEREOPATH_EXTERNAL")
-    cfg = replace(CFG, terrain="dem", dem_path=str(path), n_blocks=(0, 0), n_walls=(0, 0))
-    return _scene_windows(cfg, "dem", rng, n)
+    return replace(CFG, terrain="dem", dem_path=str(p), n_blocks=(0, 0), n_walls=(0, 0), **kw)
+
+
+def dem(rng: np.random.Generator, n: int) -> list[Patch]:
+    return _scene_windows(_dem_cfg(), "dem", rng, n)
+
+
+HEIGHTMAP_CELLS_M = (0.10, 0.125, 0.15, 0.20, 0.25)
+
+
+def heightmap(rng: np.random.Generator, n: int) -> list[Patch]:
+    """Windows of dem scenes generated at a coarse cell drawn from :data:`HEIGHTMAP_CELLS_M` (a user's
+    heightmap at 0.10-0.25 m: the truth refines it, PyBullet loads it as it is), 4 a scene."""
+    out: list[Patch] = []
+    while len(out) < n:
+        cell = float(HEIGHTMAP_CELLS_M[int(rng.integers(len(HEIGHTMAP_CELLS_M)))])
+        t = generate(_dem_cfg(terrain_cell_m=cell), rng, 0.29)
+        out += windows_of(t.heights_m, cell, "heightmap", rng, min(4, n - len(out)))
+    return out
 
 
 FAMILIES: dict[str, Callable[[np.random.Generator, int], list[Patch]]] = {
-    "synthetic": synthetic, "blobs": blobs, "natural": natural, "dem": dem}
+    "synthetic": synthetic, "blobs": blobs, "natural": natural, "dem": dem, "heightmap": heightmap}
 
 
-# --- truth and physics --------------------------------------------------------------------------------
+def file_patches(rng: np.random.Generator, n: int, heightmap_path: str | None, cell_m: float | None,
+                 dem_path: str | None) -> list[Patch]:
+    """Windows of any terrain: a heightmap file at ``cell_m`` (the env's loader: .npy, .npz, GeoTIFF/PNG),
+    or scenes of the dem family cut from ``dem_path``."""
+    if dem_path is not None:
+        return _scene_windows(_dem_cfg(dem_path), "file", rng, n)
+    from stereopath.envs.terrain_dem import load_elevation
+
+    if cell_m is None:
+        raise ValueError("--heightmap needs --heightmap-cell-m (the map's sample spacing [m])")
+    h = load_elevation(heightmap_path, "heightmap")
+    return windows_of(np.asarray(h, float) - float(np.median(h)), float(cell_m), "file", rng, n)
+
+
+# --- drives --------------------------------------------------------------------------------------------
 def drive_line(heading_deg: float, lane_m: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(start, end, unit direction) of a drive through the patch centre, ``lane_m`` to its left."""
     t = math.radians(heading_deg)
@@ -295,42 +324,61 @@ def drive_line(heading_deg: float, lane_m: float) -> tuple[np.ndarray, np.ndarra
     return -0.5 * DRIVE_M * d + lane_m * nrm, 0.5 * DRIVE_M * d + lane_m * nrm, d
 
 
-def path_cells(heights: np.ndarray, heading_deg: float, lane_m: float) -> np.ndarray:
-    """(k, 2) unique (row, col) cells the centre crosses on a drive (sampled every quarter cell)."""
+def lane_inside(patch: Patch, heading_deg: float, lane_m: float) -> bool:
+    """Both ends of the drive keep :data:`EDGE_KEEP_M` from the patch's edge."""
     a, b, _ = drive_line(heading_deg, lane_m)
-    s = np.linspace(0.0, 1.0, int(math.ceil(DRIVE_M / (0.25 * CELL_M))) + 1)[:, None]
-    pts = a + s * (b - a)
-    n = heights.shape[0]
-    rc = np.rint((pts[:, ::-1] + SIDE_M / 2) / CELL_M).astype(int).clip(0, n - 1)
-    return np.unique(rc, axis=0)
+    lim = patch.side_m / 2 - EDGE_KEEP_M
+    return bool(np.all(np.abs(a) <= lim) and np.all(np.abs(b) <= lim))
 
 
-def truth(patch: Patch, cfg: StereoPathConfig = CFG) -> dict:
-    """The env's rule per cell on the patch's drives ("map": worst of the 8 headings), the rule at each
-    drive's own heading ("pose"), and ``classify_heightmap``'s labels of the patch ("kind", not compared)."""
-    drives = patch.drives
-    cap = env_capability(cfg)
-    ok, reasons = traversable(patch.heights_m, CELL_M, cap)
-    kind = classify_heightmap(patch.heights_m, CELL_M, cfg.ugv_climbable_slope_deg, cfg.ugv_climbable_step_m)
-    cells = np.concatenate([path_cells(patch.heights_m, h, o) for h, o in drives])
-    r = int(np.bitwise_or.reduce(reasons[cells[:, 0], cells[:, 1]]))
-    out = {"truth_map": bool(np.all(ok[cells[:, 0], cells[:, 1]])),
-           "reasons_map": "+".join(v for b, v in REASON_NAMES.items() if r & b),
-           "truth_kind": bool(np.all(kind[cells[:, 0], cells[:, 1]] == GROUND))}
-    pose_ok, pose_r = True, 0
-    for h, o in drives:
-        ok1, rs = traversable(patch.heights_m, CELL_M, cap, headings_rad=[math.radians(h)])
-        c = path_cells(patch.heights_m, h, o)
-        pose_ok &= bool(np.all(ok1[c[:, 0], c[:, 1]]))
-        pose_r |= int(np.bitwise_or.reduce(rs[c[:, 0], c[:, 1]]))
-    out["truth_pose"] = pose_ok
-    out["reasons_pose"] = "+".join(v for b, v in REASON_NAMES.items() if pose_r & b)
+def drives_of(patch: Patch, rng: np.random.Generator, n_random: int) -> list[tuple[float, float, str]]:
+    """(heading [deg], lane [m], "fixed" | "random"): the symmetry class's headings on the centre lane, then
+    ``max(n_random, their count)`` drawn at random (rejection-sampled until their lane is inside)."""
+    fixed = [(h, 0.0, "fixed") for h in FIXED[patch.symmetry]]
+    rand: list[tuple[float, float, str]] = []
+    while len(rand) < max(n_random, len(fixed)):
+        h, o = float(rng.uniform(0.0, 360.0)), float(rng.uniform(-LANE_MAX_M, LANE_MAX_M))
+        if lane_inside(patch, h, o):
+            rand.append((h, o, "random"))
+    return fixed + rand
+
+
+def path_points(heading_deg: float, lane_m: float, cell_m: float) -> np.ndarray:
+    """(k, 2) world points [m] the centre passes on a drive, a quarter cell apart."""
+    a, b, _ = drive_line(heading_deg, lane_m)
+    s = np.linspace(0.0, 1.0, int(math.ceil(DRIVE_M / (0.25 * cell_m))) + 1)[:, None]
+    return a + s * (b - a)
+
+
+def to_cells(patch: Patch, xy: np.ndarray) -> np.ndarray:
+    n = patch.heights_m.shape[0]
+    return np.rint((xy[:, ::-1] + patch.side_m / 2) / patch.cell_m).astype(int).clip(0, n - 1)
+
+
+def rule_on_drive(patch: Patch, heading_deg: float, lane_m: float, cap: VehicleCapability,
+                  ok16: np.ndarray | None = None) -> dict:
+    """The rule at the drive's own heading on its cells: pass?, the failing cells' places and reasons; and
+    the env's truth (nearest of its 16 headings, ``ok16`` from :func:`vehicle_truth`) on the same cells."""
+    ok_bits, reasons = traversable_by_heading(patch.heights_m, patch.cell_m, cap,
+                                              headings_rad=[math.radians(heading_deg)])
+    pts = path_points(heading_deg, lane_m, patch.cell_m)
+    rc = np.unique(to_cells(patch, pts), axis=0)
+    bad = (ok_bits[rc[:, 0], rc[:, 1]] & 1) == 0
+    n = patch.heights_m.shape[0]
+    fail_xy = (rc[bad][:, ::-1] * patch.cell_m - (n - 1) * patch.cell_m / 2).astype(float)
+    r = int(np.bitwise_or.reduce(reasons[rc[bad, 0], rc[bad, 1]])) if bad.any() else 0
+    out = {"rule": not bool(bad.any()), "rule_fail_xy": fail_xy,
+           "rule_reasons": "+".join(v for b_, v in REASON_NAMES.items() if r & b_)}
+    if ok16 is not None:
+        k = heading_index(math.radians(heading_deg), 16)
+        out["truth16"] = bool(np.all((ok16[rc[:, 0], rc[:, 1]] >> np.uint32(k)) & 1))
     return out
 
 
-def _terrain_of(h: np.ndarray) -> Terrain:
-    return Terrain(np.asarray(h, float), np.zeros(h.shape, np.uint8), CELL_M, (-SIDE_M / 2, -SIDE_M / 2),
-                   (0.0, 0.0), 0.0, (SIDE_M, SIDE_M), 0.01, np.full((4, 4, 3), 128, np.uint8))
+def _terrain_of(h: np.ndarray, cell_m: float = CELL_M) -> Terrain:
+    side = (h.shape[0] - 1) * cell_m
+    return Terrain(np.asarray(h, float), np.zeros(h.shape, np.uint8), cell_m, (-side / 2, -side / 2),
+                   (0.0, 0.0), 0.0, (side, side), 0.01, np.full((4, 4, 3), 128, np.uint8))
 
 
 def _touch(points: tuple) -> bool:
@@ -338,8 +386,12 @@ def _touch(points: tuple) -> bool:
     return any(p[8] <= CONTACT_M for p in points)
 
 
+FAILS = ("stall", "tip", "wheel_loss", "body_contact")
+
+
 def drive(sim: Sim, terrain: Terrain, heading_deg: float, lane_m: float = 0.0) -> dict:
-    """Drive the UGV along one line through ``terrain``'s centre; the measured verdict and its causes."""
+    """Drive the UGV along one line through ``terrain``'s centre; the measured verdict, its causes and the
+    centre's place where the failing condition began (``fail_xy``, None when it passed)."""
     start, end, d = drive_line(heading_deg, lane_m)
     nrm = np.array([-d[1], d[0]])
     yaw0 = math.radians(heading_deg)
@@ -352,9 +404,11 @@ def drive(sim: Sim, terrain: Terrain, heading_deg: float, lane_m: float = 0.0) -
     dt = 1.0 / PHYSICS_HZ
     nominal_s = DRIVE_M / SPEED_MPS
     hist: list[float] = []
+    xys: list[np.ndarray] = []
     wheel_off = [0, 0]
     body_on = 0
-    res = {"stall": False, "tip": False, "wheel_loss": False, "body_contact": False, "max_tilt_deg": 0.0}
+    res = {"stall": False, "tip": False, "wheel_loss": False, "body_contact": False, "max_tilt_deg": 0.0,
+           "fail_xy": None}
     t = 0.0
     reached = False
     win = int(STALL_WINDOW_S * PHYSICS_HZ)
@@ -370,196 +424,235 @@ def drive(sim: Sim, terrain: Terrain, heading_deg: float, lane_m: float = 0.0) -
         sim.set_wheel_speeds_radps(*wheel_targets(SPEED_MPS, omega))
         sim.step()
         t += dt
+        xys.append(sim.ugv_pose()[:2].copy())
         rot = sim.ugv_rotation()
         tilt = math.degrees(math.acos(float(np.clip(rot[2, 2], -1.0, 1.0))))
         res["max_tilt_deg"] = max(res["max_tilt_deg"], tilt)
         if tilt > TIP_DEG:
-            res["tip"] = True
+            res["tip"], res["fail_xy"] = True, xys[-1]
             break
         for i, j in enumerate(wheels):
             wheel_off[i] = 0 if _touch(c.getContactPoints(ugv, ter, j, -1)) else wheel_off[i] + 1
         if max(wheel_off) * dt >= WHEEL_LOSS_S:
-            res["wheel_loss"] = True
+            res["wheel_loss"], res["fail_xy"] = True, xys[-max(wheel_off)]
             break
         body_on = body_on + 1 if _touch(c.getContactPoints(ugv, ter, -1, -1)) else 0
         if body_on * dt >= BODY_CONTACT_S:
-            res["body_contact"] = True
+            res["body_contact"], res["fail_xy"] = True, xys[-body_on]
             break
         hist.append(prog)
         if len(hist) > win and hist[-1] - hist[-1 - win] < STALL_MIN_M:
-            res["stall"] = True
+            res["stall"], res["fail_xy"] = True, xys[-1 - win]
             break
-    if not reached and not (res["tip"] or res["wheel_loss"] or res["body_contact"]):
-        res["stall"] = True
+    if not reached and not (res["tip"] or res["wheel_loss"] or res["body_contact"] or res["stall"]):
+        res["stall"], res["fail_xy"] = True, (xys[-1] if xys else start)
     res["pass"] = reached and not (res["tip"] or res["wheel_loss"] or res["body_contact"] or res["stall"])
     res["time_s"] = t
     return res
 
 
-FAILS = ("stall", "tip", "wheel_loss", "body_contact")
+def verdict(rule: dict, phys: dict) -> str:
+    """``"pass"`` (both pass), ``"fail"`` (both fail, the physical failure within CLAIM_RADIUS_M of a cell
+    the rule fails), ``"fail_elsewhere"``, ``"false_alarm"`` (rule fails, physics passes) or ``"miss"``."""
+    if phys["pass"]:
+        return "pass" if rule["rule"] else "false_alarm"
+    if rule["rule"]:
+        return "miss"
+    d = np.hypot(*(rule["rule_fail_xy"] - np.asarray(phys["fail_xy"])[None, :]).T)
+    return "fail" if float(d.min()) <= CLAIM_RADIUS_M else "fail_elsewhere"
 
 
-def physics(sim: Sim, patch: Patch, drives: list[tuple[float, float]] | None = None,
-            earlier: list[tuple[float, float, dict]] | None = None) -> dict:
-    """The patch's drives (``drives``, default ``patch.drives``; ``earlier`` results are kept):
-    traversable iff all pass. ``"results"`` holds every (heading, lane, result)."""
-    terrain = _terrain_of(patch.heights_m)
-    results = list(earlier or []) + [(h, o, drive(sim, terrain, h, o)) for h, o in (drives or patch.drives)]
-    failed = [(h, o, r) for h, o, r in results if not r["pass"]]
-    causes = sorted({k for _, _, r in failed for k in FAILS if r[k]})
-    return {"drives": ";".join(f"{h:g}" + (f"@{o:+.2f}" if o else "") for h, o, _ in results),
-            "n_drives": len(results), "physics": not failed, "physics_fail": "+".join(causes),
-            "failed_headings": ";".join(f"{h:g}" + (f"@{o:+.2f}" if o else "") for h, o, _ in failed),
-            "max_tilt_deg": max(r["max_tilt_deg"] for _, _, r in results),
-            # the narrower definition (body contact alone is not a failure)
-            "physics_no_body": not any(r[k] for _, _, r in results for k in ("stall", "tip", "wheel_loss")),
-            "results": results}
-
-
-def sample(families: list[str], per_kind: int, windows: int, seed: int) -> list[Patch]:
-    """``per_kind`` synthetic patches of each kind and ``windows`` of each scene family, from one generator."""
+def sample(families: list[str], per_kind: int, windows: int, seed: int, extra: dict | None = None) -> list[Patch]:
+    """``per_kind`` synthetic patches of each kind and ``windows`` of each scene family, from one generator
+    (``extra``: ``heightmap_path`` / ``cell_m`` / ``dem_path`` for ``file`` windows)."""
     rng = np.random.default_rng(seed)
     patches: list[Patch] = []
     for f in families:
+        if f == "file":
+            e = extra or {}
+            patches += file_patches(rng, windows, e.get("heightmap_path"), e.get("cell_m"), e.get("dem_path"))
+            continue
         if f not in FAMILIES:
-            raise ValueError(f"unknown family {f!r}; have {sorted(FAMILIES)}")
+            raise ValueError(f"unknown family {f!r}; have {sorted(FAMILIES) + ['file']}")
         n = per_kind * len(SYNTHETIC_KINDS) if f == "synthetic" else windows
         patches += FAMILIES[f](rng, n)
     return patches
 
 
-def claim_drives(patch: Patch, cfg: StereoPathConfig = CFG, per_heading: int = 3,
-                 max_extra: int = 8) -> list[tuple[float, float]]:
-    """Drives through the map's untested claims: cells on the patch's drives that the rule rejects at a
-    heading no drive through them was driven at; per such heading, lanes through the least, median and
-    largest of those cells (a line at that heading through the cell's centre), at most ``max_extra``."""
+def run(patches: list[Patch], n_random: int = 8, seed: int = 0, cfg: StereoPathConfig = CFG,
+        progress: Callable[[int, int], None] | None = None) -> list[dict]:
+    """One row per drive: the patch, the drive, the rule's and physics' verdicts and their agreement. The
+    random drives draw from their own generator (``seed``), independent of the rule."""
     cap = env_capability(cfg)
-    n = patch.heights_m.shape[0]
-    on_path = {}
-    for h, o in patch.drives:
-        k = int(round(h / 45.0)) % 8
-        m = on_path.setdefault(k, np.zeros((n, n), bool))
-        c = path_cells(patch.heights_m, h, o)
-        m[c[:, 0], c[:, 1]] = True
-    cells = np.concatenate([path_cells(patch.heights_m, h, o) for h, o in patch.drives])
-    extra: list[tuple[float, float]] = []
-    for k in range(8):
-        ok, _ = traversable(patch.heights_m, CELL_M, cap, headings_rad=[k * math.pi / 4])
-        driven = on_path.get(k, np.zeros((n, n), bool))
-        claim = cells[~ok[cells[:, 0], cells[:, 1]] & ~driven[cells[:, 0], cells[:, 1]]]
-        if len(claim) == 0:
-            continue
-        t = math.radians(45.0 * k)
-        xy = np.column_stack([claim[:, 1], claim[:, 0]]) * CELL_M - SIDE_M / 2
-        lanes = np.unique(np.round(xy @ np.array([-math.sin(t), math.cos(t)]) / (0.25 * CELL_M)) * 0.25 * CELL_M)
-        picks = sorted({float(lanes[i]) for i in (0, len(lanes) // 2, -1)})[:per_heading]
-        extra += [(45.0 * k, lane) for lane in picks]
-    return extra[:max_extra]
-
-
-def run(patches: list[Patch], cfg: StereoPathConfig = CFG) -> list[dict]:
-    """Truth and physics of every patch. When every drive passes but the map rejects a cell on them, the
-    map's claims at the headings not driven there are driven too (:func:`claim_drives`): the patch is
-    physically traversable only if those pass as well (its truth is already "untraversable")."""
+    rng = np.random.default_rng([seed, 1])
     sim = Sim(PHYSICS_HZ)
     rows = []
     try:
         for i, p in enumerate(patches):
-            row = {"i": i, "family": p.family, "kind": p.kind, "near_limit": p.near_limit, "symmetry": p.symmetry,
-                   "params": ";".join(f"{k}={v:.4g}" for k, v in p.params.items())}
-            row.update(truth(p, cfg))
-            phys = physics(sim, p)
-            row["claim_drives"] = 0
-            if phys["physics"] and not row["truth_map"]:
-                extra = claim_drives(p, cfg)
-                if extra:
-                    phys = physics(sim, p, extra, phys["results"])
-                    row["claim_drives"] = len(extra)
-            del phys["results"]
-            row.update(phys)
-            rows.append(row)
+            ok16 = vehicle_truth(p.heights_m, p.cell_m, cap).heading_ok
+            terrain = _terrain_of(p.heights_m, p.cell_m)
+            for h, o, how in drives_of(p, rng, n_random):
+                rule = rule_on_drive(p, h, o, cap, ok16)
+                phys = drive(sim, terrain, h, o)
+                rows.append({
+                    "patch": i, "family": p.family, "kind": p.kind, "boundary": p.boundary, "cell_m": p.cell_m,
+                    "params": ";".join(f"{k}={v:.4g}" for k, v in p.params.items()),
+                    "heading_deg": round(h, 3), "lane_m": round(o, 4), "drive": how,
+                    "rule": rule["rule"], "truth16": rule["truth16"], "rule_reasons": rule["rule_reasons"],
+                    "physics": phys["pass"], "physics_fail": "+".join(k for k in FAILS if phys[k]),
+                    "fail_x_m": "" if phys["fail_xy"] is None else round(float(phys["fail_xy"][0]), 3),
+                    "fail_y_m": "" if phys["fail_xy"] is None else round(float(phys["fail_xy"][1]), 3),
+                    "max_tilt_deg": round(phys["max_tilt_deg"], 2), "verdict": verdict(rule, phys),
+                })
+            if progress is not None:
+                progress(i + 1, len(patches))
     finally:
         sim.close()
     return rows
 
 
-def agreement(rows: list[dict], truth_key: str = "truth_map", phys_key: str = "physics") -> dict:
-    trav = [r for r in rows if r[phys_key]]
-    untrav = [r for r in rows if not r[phys_key]]
-    return {"n": len(rows), "n_traversable": len(trav), "n_untraversable": len(untrav),
-            "agree_traversable": (sum(r[truth_key] for r in trav) / len(trav)) if trav else math.nan,
-            "agree_untraversable": (sum(not r[truth_key] for r in untrav) / len(untrav)) if untrav else math.nan}
+def confusion(rows: list[dict]) -> dict:
+    """The per-drive confusion matrix and the two agreements (of the physically passing and failing drives)."""
+    v = [r["verdict"] for r in rows]
+    n_pass = sum(bool(r["physics"]) for r in rows)
+    n_fail = len(rows) - n_pass
+    return {"n": len(rows), "physics_pass": n_pass, "physics_fail": n_fail,
+            "both_pass": v.count("pass"), "false_alarm": v.count("false_alarm"), "both_fail": v.count("fail"),
+            "fail_elsewhere": v.count("fail_elsewhere"), "miss": v.count("miss"),
+            "agree_pass": v.count("pass") / n_pass if n_pass else math.nan,
+            "agree_fail": v.count("fail") / n_fail if n_fail else math.nan}
 
 
-def summary(rows: list[dict], fams: list[str], wall_s: float) -> list[str]:
-    near = {k: sum(r["near_limit"] == k for r in rows) for k in ("slope", "step", "clearance", "approach")}
-    strict = near["slope"] + near["step"] + near["clearance"]
+def _line(name: str, g: dict) -> str:
+    return (f"{name:26s} drives {g['n']:5d} | physics passes {g['physics_pass']:5d}: rule passes {g['both_pass']:5d} "
+            f"({g['agree_pass']:.3f}), fails {g['false_alarm']:4d} | physics fails {g['physics_fail']:5d}: rule fails "
+            f"there {g['both_fail']:5d} ({g['agree_fail']:.3f}), elsewhere {g['fail_elsewhere']:3d}, passes "
+            f"{g['miss']:3d}")
+
+
+def summary(rows: list[dict], wall_s: float) -> list[str]:
     cap = env_capability()
-    lines = [f"patches {len(rows)}, drives {sum(int(r['n_drives']) for r in rows)} (of them "
-             f"{sum(int(r.get('claim_drives', 0)) for r in rows)} through the map's untested claims on "
-             f"{sum(int(r.get('claim_drives', 0)) > 0 for r in rows)} patches), wall {wall_s:.0f} s",
-             f"near a limit: {strict} within 3 deg of the slope limit, 1 cm of the step limit or 1 cm of the body "
-             f"clearance (slope {near['slope']}, step {near['step']}, clearance {near['clearance']}); "
-             f"+ {near['approach']} ramps within 3 deg of the approach angle ({approach_angle_deg():.1f} deg)",
-             f"truth: the env's rule (classify_heightmap at the default config): climbable slope "
-             f"{cap.climbable_slope_deg} deg (pitch and roll), step {cap.climbable_step_m} m, clearance "
-             f"{cap.ground_clearance_m:.3f} m, worst of {cap.n_headings} headings, per cell on the drives' paths",
-             f"physics: {SPEED_MPS} m/s, {PHYSICS_HZ} Hz, numSolverIterations {SOLVER_ITERATIONS}, every heading of "
-             "the rule's set (symmetry classes: benchmark doc); pass = reach the end without stall, tip > 40 deg, "
-             "wheel contact lost 0.25 s, body contact 0.1 s"]
-    for tk in ("truth_map", "truth_kind", "truth_pose"):
-        for pk in ("physics", "physics_no_body"):
-            g = agreement(rows, tk, pk)
-            lines.append(f"{tk:10s} vs {pk:15s}: traversable {g['n_traversable']:3d} agree {g['agree_traversable']:.3f}"
-                         f" | untraversable {g['n_untraversable']:3d} agree {g['agree_untraversable']:.3f}")
-    for f in fams:
-        sub = [r for r in rows if r["family"] == f]
-        g = agreement(sub)
-        lines.append(f"  {f:10s} n={g['n']:3d} trav {g['n_traversable']:3d} ({g['agree_traversable']:.3f}) "
-                     f"untrav {g['n_untraversable']:3d} ({g['agree_untraversable']:.3f})")
-    for r in [r for r in rows if r["truth_map"] != r["physics"]]:
-        lines.append(f"  truth_map disagrees #{r['i']} {r['family']}/{r['kind']} {r['params']} truth={r['truth_map']} "
-                     f"({r['reasons_map']}; at the drives' own headings {r['truth_pose']}) physics={r['physics']} "
-                     f"({r['physics_fail']} at {r['failed_headings']})")
+    n_patches = len({r["patch"] for r in rows})
+    boundary = [r for r in rows if r["boundary"]]
+    lines = [
+        f"drives {len(rows)} on {n_patches} patches ({sum(r['drive'] == 'random' for r in rows)} with heading and "
+        f"lane drawn at random), {len(boundary)} on {len({r['patch'] for r in boundary})} boundary patches; "
+        f"wall {wall_s:.0f} s",
+        f"rule: stereopath.vehicle.traversable_by_heading at the drive's own heading on the cells its centre "
+        f"crosses; climbable slope {cap.climbable_slope_deg} deg (the measured envelope: "
+        f"{', '.join(f'{v:g}' for v in SLOPE_ENVELOPE_DEG)} deg at 0, 22.5, ..., 180 deg from uphill), "
+        f"step {cap.climbable_step_m} m, clearance {cap.ground_clearance_m:.3f} m; a failure agrees within "
+        f"{CLAIM_RADIUS_M} m of a failing cell",
+        f"physics: {SPEED_MPS} m/s, {PHYSICS_HZ} Hz, numSolverIterations {SOLVER_ITERATIONS}; fail = stall, tip > "
+        f"{TIP_DEG:g} deg, wheel contact lost {WHEEL_LOSS_S} s, body contact {BODY_CONTACT_S} s",
+        "",
+        _line("ALL", confusion(rows)),
+        _line("random drives", confusion([r for r in rows if r["drive"] == "random"])),
+        _line("boundary patches", confusion(boundary)),
+    ]
+    t16 = [dict(r, verdict=("pass" if r["physics"] and r["truth16"] else "false_alarm" if r["physics"]
+                            else "miss" if r["truth16"] else r["verdict"])) for r in rows]
+    lines.append(_line("env truth (16 headings)", confusion(t16)))
+    lines.append("")
+    for f in sorted({r["family"] for r in rows}):
+        lines.append(_line(f"family {f}", confusion([r for r in rows if r["family"] == f])))
+    for b in sorted({r["boundary"] for r in rows}):
+        lines.append(_line(f"boundary {b or '-'}", confusion([r for r in rows if r["boundary"] == b])))
+    for k in sorted({r["kind"] for r in rows}):
+        lines.append(_line(f"kind {k}", confusion([r for r in rows if r["kind"] == k])))
+    lines.append("")
+    bad = [r for r in rows if r["verdict"] not in ("pass", "fail")]
+    lines.append(f"disagreements ({len(bad)}):")
+    for r in bad:
+        lines.append(f"  #{r['patch']} {r['family']}/{r['kind']} {r['params']} heading {r['heading_deg']:g} lane "
+                     f"{r['lane_m']:+.2f}: {r['verdict']} (rule {r['rule_reasons'] or 'pass'}; physics "
+                     f"{r['physics_fail'] or 'pass'} at ({r['fail_x_m']}, {r['fail_y_m']}))")
     return lines
 
 
 def read_rows(path: Path) -> list[dict]:
-    """``patches.csv`` back into rows (booleans and counts typed as :func:`run` makes them)."""
+    """``drives.csv`` back into rows (booleans typed as :func:`run` makes them)."""
     rows = []
     with open(path, newline="") as f:
         for r in csv.DictReader(f):
-            for k in ("truth_map", "truth_kind", "truth_pose", "physics", "physics_no_body"):
+            for k in ("rule", "truth16", "physics"):
                 r[k] = r[k] == "True"
-            r["n_drives"] = int(r["n_drives"])
-            r["claim_drives"] = int(r.get("claim_drives") or 0)
+            r["patch"] = int(r["patch"])
+            r["heading_deg"], r["lane_m"] = float(r["heading_deg"]), float(r["lane_m"])
             rows.append(r)
     return rows
 
 
+def save_patches(patches: list[Patch], path: Path) -> None:
+    """The patches of a run (heights and metadata), so that :func:`rescore` can judge its drives again."""
+    meta = [{"family": p.family, "kind": p.kind, "params": p.params, "boundary": p.boundary, "symmetry": p.symmetry,
+             "cell_m": p.cell_m} for p in patches]
+    np.savez_compressed(path, meta=np.array(json.dumps(meta)), **{f"h{i}": p.heights_m for i, p in enumerate(patches)})
+
+
+def load_patches(path: Path) -> list[Patch]:
+    with np.load(path) as z:
+        meta = json.loads(str(z["meta"]))
+        return [Patch(m["family"], m["kind"], z[f"h{i}"], m["params"], m["boundary"], m["symmetry"], m["cell_m"])
+                for i, m in enumerate(meta)]
+
+
+def rescore(rows: list[dict], patches: list[Patch], cfg: StereoPathConfig = CFG) -> list[dict]:
+    """The rule's verdicts of a run's drives again, on its saved patches and physics (a changed rule is judged
+    without driving again; the physics columns are kept)."""
+    cap = env_capability(cfg)
+    out = []
+    ok16 = {}
+    for r in rows:
+        p = patches[r["patch"]]
+        if r["patch"] not in ok16:
+            ok16[r["patch"]] = vehicle_truth(p.heights_m, p.cell_m, cap).heading_ok
+        rule = rule_on_drive(p, r["heading_deg"], r["lane_m"], cap, ok16[r["patch"]])
+        fail = None if r["physics"] else np.array([float(r["fail_x_m"]), float(r["fail_y_m"])])
+        out.append(dict(r, rule=rule["rule"], truth16=rule["truth16"], rule_reasons=rule["rule_reasons"],
+                        verdict=verdict(rule, {"pass": r["physics"], "fail_xy": fail})))
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--per-kind", type=int, default=16, help="synthetic patches per kind (8 kinds)")
-    ap.add_argument("--windows", type=int, default=24, help="windows per scene family")
+    ap.add_argument("--per-kind", type=int, default=12, help="synthetic patches per kind (8 kinds)")
+    ap.add_argument("--windows", type=int, default=16, help="windows per scene family")
+    ap.add_argument("--random", type=int, default=8, help="random drives per patch (at least the fixed ones)")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--families", default="synthetic,blobs,natural,dem")
+    ap.add_argument("--families", default="synthetic,blobs,natural,dem,heightmap")
+    ap.add_argument("--heightmap", default=None, help="windows of this heightmap file too (needs --heightmap-cell-m)")
+    ap.add_argument("--heightmap-cell-m", type=float, default=None)
+    ap.add_argument("--dem", default=None, help="windows of dem-family scenes cut from this DEM file too")
     ap.add_argument("--out", type=Path, default=None)
+    ap.add_argument("--rescore", type=Path, default=None,
+                    help="judge the drives of an earlier run's folder (drives.csv, patches.npz) with the rule as it "
+                         "is now, without driving again; prints the summary (development aid)")
     a = ap.parse_args(argv)
+    if a.rescore is not None:
+        rows = rescore(read_rows(a.rescore / "drives.csv"), load_patches(a.rescore / "patches.npz"))
+        print("\n".join(summary(rows, 0.0)))
+        return 0
     fams = [f.strip() for f in a.families.split(",") if f.strip()]
+    if a.heightmap or a.dem:
+        fams.append("file")
     t0 = time.perf_counter()
-    patches = sample(fams, a.per_kind, a.windows, a.seed)
-    rows = run(patches)
-    lines = summary(rows, fams, time.perf_counter() - t0)
+    patches = sample(fams, a.per_kind, a.windows, a.seed,
+                     {"heightmap_path": a.heightmap, "cell_m": a.heightmap_cell_m, "dem_path": a.dem})
+    rows = run(patches, a.random, a.seed,
+               progress=lambda i, n: print(f"patch {i}/{n}", file=sys.stderr, flush=True))
+    lines = summary(rows, time.perf_counter() - t0)
     print("\n".join(lines))
     if a.out is not None:
         a.out.mkdir(parents=True, exist_ok=True)
-        with open(a.out / "patches.csv", "w", newline="") as f:
+        save_patches(patches, a.out / "patches.npz")
+        with open(a.out / "drives.csv", "w", newline="") as f:
             w = csv.DictWriter(f, fieldnames=list(rows[0]))
             w.writeheader()
             w.writerows(rows)
         cmd = "python benchmarks/truth_vs_physics.py " + " ".join(argv if argv is not None else sys.argv[1:])
-        (a.out / "summary.md").write_text("# Vehicle-aware truth vs PyBullet\n\n```\n" + cmd + "\n```\n\n```\n"
-                                          + "\n".join(lines) + "\n```\n")
+        (a.out / "summary.md").write_text("# Heading-aware truth vs PyBullet, drive by drive\n\n```\n" + cmd
+                                          + "\n```\n\n```\n" + "\n".join(lines) + "\n```\n")
     return 0
 
 

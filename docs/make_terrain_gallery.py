@@ -26,11 +26,13 @@ from PIL import Image
 import stereopath  # noqa: F401  (registers StereoPath-v0)
 from stereopath.envs.config import FIELD_RULES, GROUND_TEXTURES
 from stereopath.envs.terrain import BOX, GROUND, HILL, KIND_NAMES, PIT
+from stereopath.envs.truth import CONDITIONAL
 
 OUT = Path(__file__).resolve().parent / "terrain"
 _ROOT = Path(__file__).resolve().parents[1]
 _DEM_REL = "shared/external/dem/hydrosheds_dem.npy"
-KIND_RGB = {GROUND: (222, 222, 222), HILL: (205, 120, 40), PIT: (40, 70, 170), BOX: (200, 30, 30)}
+KIND_RGB = {GROUND: (222, 222, 222), CONDITIONAL: (235, 200, 120), HILL: (205, 120, 40), PIT: (40, 70, 170),
+            BOX: (200, 30, 30)}
 PANEL_PX = 300
 MAX_BYTES = 150_000
 

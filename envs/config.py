@@ -24,6 +24,8 @@ from typing import Any
 
 import numpy as np
 
+from stereopath.vehicle import RULE_CELL_M
+
 Range = tuple[float, float]
 IntRange = tuple[int, int]
 
@@ -340,6 +342,12 @@ class StereoPathConfig:
             raise ValueError(
                 f"{name} spans {span:.3f} m ((side - 1) * heightmap_cell_m) but arena_size_m={self.arena_size_m}:"
                 f" set arena_size_m={span:g}")
+        k = max(1, math.ceil(self.heightmap_cell_m / RULE_CELL_M - 1e-9))  # the env refines it (terrain.from_heightmap)
+        if ((hm.shape[0] - 1) * k + 1) ** 2 > MAX_HEIGHTFIELD_SAMPLES:
+            raise ValueError(
+                f"heightmap_cell_m={self.heightmap_cell_m}: the env refines a map coarser than {RULE_CELL_M} m to "
+                f"{self.heightmap_cell_m / k:.4g} m (the truth's rule cell), {(hm.shape[0] - 1) * k + 1} samples a "
+                f"side, more than {MAX_HEIGHTFIELD_SAMPLES} in all: give a smaller map")
         datum = float(np.median(hm)) if self.heightmap_datum_m is None else float(self.heightmap_datum_m)
         top = float(np.max(hm)) - datum
         if top > self.altitude_m - 1.0:

@@ -1,11 +1,11 @@
 """Episode scoring against the ground truth (the env's side only).
 
-Each control step the UGV's true centre is looked up in the kind map, the vehicle-aware truth
-(``envs/truth.py``: a configuration-space map of the centre, a cell is an obstacle where the UGV
-centred there would touch, tip, stall or climb beyond its limits at its worst heading): a *pit* or
-*hill* collision is counted once per distinct entry (the step the centre enters a cell of that kind
-after being outside that kind), a *box* collision once per distinct contact (PyBullet contact points
-between the UGV and one box, rising edge).
+Each control step the UGV's true centre and heading are looked up in the heading-aware truth
+(``envs/truth.py``: per cell and per heading, 16 of them, whether the UGV centred there heading that
+way would touch, tip, stall or climb beyond its limits): a *pit* or *hill* collision is counted once per
+distinct entry (the step the centre comes to a cell that fails at the UGV's nearest truth heading, after
+a step where it did not; named by the cell's hill/pit side), a *box* collision once per distinct contact
+(PyBullet contact points between the UGV and one box, rising edge).
 
 ``reached_goal`` says the UGV entered the goal disc; ``success`` is stricter, as in BARN, where a
 collision is a failure: the goal reached with no pit, hill or box collision on the way. A collision
@@ -14,7 +14,8 @@ does not end the episode (its count is measured), it only makes success impossib
 ``barn_score`` follows the BARN challenge metric (Perille et al., "Benchmarking Metric Ground
 Navigation", SSRR 2020): success * T_opt / clip(T, 2 T_opt, 8 T_opt), with T_opt the optimal route
 length on the truth divided by the UGV's maximum speed (0 for a run that reached the goal after a
-collision).
+collision). The optimal length is the shorter of the heading-aware and the conservative routes
+(``envs.route``).
 """
 
 from __future__ import annotations
@@ -25,12 +26,15 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from stereopath.envs.terrain import BOX, GROUND, HILL, PIT, Terrain
+from stereopath.envs.route import heading_route_length_m
+from stereopath.envs.terrain import BOX, GROUND, PIT, Terrain, box_clearance
 from stereopath.planning.astar import astar_grid_kernel
 from stereopath.planning.theta_star import theta_star_kernel
+from stereopath.vehicle import UGV
 
 
-def footprint_points_body(length_m: float = 0.40, width_m: float = 0.41, n: int = 5) -> np.ndarray:
+def footprint_points_body(length_m: float = UGV.footprint_length_m, width_m: float = UGV.footprint_width_m,
+                          n: int = 5) -> np.ndarray:
     """(n*n, 2) points covering the UGV's rectangle in its body frame [m]."""
     xs = np.linspace(-length_m / 2, length_m / 2, n)
     ys = np.linspace(-width_m / 2, width_m / 2, n)
@@ -108,6 +112,10 @@ class Scorer:
         assert free is not None
         # the episode ends on entering the goal disc: the shortest route to its centre minus its radius
         to_centre = geodesic_length_m(free, terrain.cell_size_m, tuple(rc[0]), tuple(rc[1]))
+        if terrain.heading_ok is not None:
+            clear = box_clearance(terrain.kind, terrain.cell_size_m, footprint_radius_m)
+            to_centre = min(to_centre, heading_route_length_m(terrain.heading_ok, clear, terrain.cell_size_m,
+                                                              terrain.n_headings, tuple(rc[0]), tuple(rc[1])))
         self.score = Score(optimal_length_m=max(to_centre - terrain.goal_radius_m, 0.0))
         self._inside = {"pit": False, "hill": False}
         self._touching: set[str] = set()
@@ -127,10 +135,10 @@ class Scorer:
             s.path_length_m += float(np.linalg.norm(xy - self._last_xy))
         self._last_xy = xy
         s.time_s += dt_s
-        centre = int(self.terrain.kind_at(xy[None])[0])
         new = {"pit": 0, "hill": 0, "box": 0}
-        for name, code in (("pit", PIT), ("hill", HILL)):
-            now = centre == code
+        side = self.failing_side(x_m, y_m, yaw_rad)
+        for name in ("pit", "hill"):
+            now = side == name
             if now and not self._inside[name]:
                 new[name] += 1
             self._inside[name] = now
@@ -139,6 +147,18 @@ class Scorer:
         for k, v in new.items():
             s.collisions[k] += v
         return new
+
+    def failing_side(self, x_m: float, y_m: float, yaw_rad: float) -> str | None:
+        """``"hill"`` or ``"pit"`` when the truth fails at this pose (centre and nearest truth heading), else
+        None. Box cells and the arena's edge are not relief: boxes count by contact."""
+        t = self.terrain
+        xy = np.array([[x_m, y_m]])
+        if int(t.kind_at(xy)[0]) == BOX or not bool(t.fails_at(xy, yaw_rad)[0]):
+            return None
+        if t.hill_side is None:
+            return "pit" if int(t.kind_at(xy)[0]) == PIT else "hill"
+        r, c = t.world_to_cell(xy)[0]
+        return "hill" if bool(t.hill_side[r, c]) else "pit"
 
     def start(self, x_m: float, y_m: float) -> None:
         self._last_xy = np.array([x_m, y_m])

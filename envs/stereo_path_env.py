@@ -20,9 +20,10 @@ from stereopath.envs.config import StereoPathConfig, config_from_kwargs
 from stereopath.envs.scoring import Scorer
 from stereopath.envs.sim import BASE_HEIGHT_M, Sim, body_velocity, wheel_targets
 from stereopath.envs.terrain import PIT, Terrain, generate
+from stereopath.vehicle import UGV
 
-#: circumscribed radius of the UGV's footprint [m] (chassis 0.40 x 0.41 m incl. wheels)
-UGV_FOOTPRINT_RADIUS_M = 0.29
+#: circumscribed radius of the UGV's footprint [m] (0.40 x 0.41 m incl. wheels; ``stereopath.vehicle.UGV``)
+UGV_FOOTPRINT_RADIUS_M = UGV.footprint_radius_m
 TRAPPED_SINK_M = 0.10  # [m] base this far below its resting height on the pit's rim = trapped
 TIPPED_ANGLE_RAD = math.radians(60.0)
 MAX_TIME_S = 1.0e6  # upper bound of the time fields of the observation space
@@ -85,9 +86,11 @@ class StereoPathEnv(gym.Env):
     **Score**: ``info["score"]`` at every step, cumulative: ``success`` (the goal reached with no pit,
     hill or box collision, as BARN counts a collision as a failure), ``reached_goal`` (the goal
     reached, collisions or not), ``time_s``, ``path_length_m``, ``collisions`` {pit, hill, box}
-    (distinct entries / contacts), ``optimal_length_m`` (shortest feasible route for the footprint on
-    the truth, to the goal disc: the any-angle route to its centre minus its radius), ``barn_score``
-    (0 unless ``success``), ``termination``.
+    (distinct entries / contacts: a pit or hill entry is the centre's arrival on a cell whose truth fails
+    at the UGV's nearest truth heading, 16 of them, after a step where it did not; ``envs/scoring.py``),
+    ``optimal_length_m`` (shortest feasible route to the goal disc: the shorter of the heading-aware
+    8-connected route and the any-angle route through cells that pass at every heading, to its centre
+    minus its radius; ``envs/route.py``), ``barn_score`` (0 unless ``success``), ``termination``.
 
     **Determinism**: ``reset(seed=s)`` gives the same observation, info and (for the same actions)
     step stream whatever the env did before: every episode runs on a new PyBullet client
@@ -117,6 +120,15 @@ class StereoPathEnv(gym.Env):
     serialised, so the copy must be ``reset()`` before ``step()``.
 
     Version history:
+
+    - v0 (unreleased, same id, issue 21: the ruler): the truth is heading-aware: per cell and per heading (16)
+      the vehicle rule, its slope check against an envelope measured in PyBullet by the direction of travel
+      (uphill 25.6, across 31.8, downhill 20.8 deg; ``ugv_climbable_slope_deg`` scales it); a collision is
+      the entry into a cell failing at the UGV's actual heading; ``Terrain.kind`` gains CONDITIONAL (fails
+      at some headings) and hill/pit means every heading fails; traversable ground cut off by obstacles is
+      ground; a heightmap coarser than 0.0625 m is refined bilinearly (the rule's verdict no longer depends
+      on the sampling) and PyBullet gets the refined grid; ``optimal_length_m`` takes the heading-aware
+      route. Scenes of a seed can change where the feasibility check now judges differently.
 
     - v0 (unreleased, same id, after issue 13's terrain work): the natural family's features are config
       fields (``n_valleys``, ``n_plateaus``, ``n_mounds``, ``n_ditches``, ``n_rough_patches``,
@@ -398,7 +410,8 @@ class StereoPathEnv(gym.Env):
     def ugv_capability(self) -> dict[str, float]:
         cfg = self.config
         return {
-            "footprint_radius_m": UGV_FOOTPRINT_RADIUS_M, "length_m": 0.40, "width_m": 0.41,
+            "footprint_radius_m": UGV_FOOTPRINT_RADIUS_M, "length_m": UGV.footprint_length_m,
+            "width_m": UGV.footprint_width_m,
             "max_speed_mps": cfg.ugv_max_speed_mps, "max_yaw_rate_radps": cfg.ugv_max_yaw_rate_radps,
             "max_accel_mps2": cfg.ugv_max_accel_mps2, "max_jerk_mps3": cfg.ugv_max_jerk_mps3,
             "climbable_slope_deg": cfg.ugv_climbable_slope_deg, "climbable_step_m": cfg.ugv_climbable_step_m,

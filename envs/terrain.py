@@ -27,11 +27,11 @@ import cv2
 import numpy as np
 
 from stereopath.envs.config import StereoPathConfig
-from stereopath.envs.truth import shape_kind_map, vehicle_kind_map
-from stereopath.vehicle import VehicleCapability
+from stereopath.envs.truth import CONDITIONAL, VehicleTruth, shape_kind_map, vehicle_truth
+from stereopath.vehicle import VehicleCapability, heading_index, resample_to_rule_cell
 
 GROUND, HILL, PIT, BOX = 0, 1, 2, 3
-KIND_NAMES = {GROUND: "ground", HILL: "hill", PIT: "pit", BOX: "box"}
+KIND_NAMES = {GROUND: "ground", HILL: "hill", PIT: "pit", BOX: "box", CONDITIONAL: "conditional"}
 
 BOX_RGB = (40, 75, 215)
 GOAL_RGB = (255, 215, 0)
@@ -86,6 +86,37 @@ class Terrain:
     #: the former geometric kind map (blobs: the features' discs; heightmaps: slope/step > limit), kept to
     #: compare against; ``kind`` is the vehicle-aware truth (envs/truth.py) that scoring reads
     kind_shape: np.ndarray | None = None
+    #: the heading-aware truth (``envs/truth.py``): bit k set where the UGV centred on the cell at heading
+    #: k * 2 pi / n_headings passes the vehicle rule (0 on boxes); ``kind`` summarises it (GROUND: every
+    #: heading passes, HILL / PIT: none, CONDITIONAL: some)
+    heading_ok: np.ndarray | None = None
+    #: per cell: a failing cell's collision counts as a hill (True) or a pit (False)
+    hill_side: np.ndarray | None = None
+    n_headings: int = 16
+
+    def set_truth(self, truth: VehicleTruth, box_mask: np.ndarray | None = None) -> None:
+        """Take the heading-aware truth of the heights; ``box_mask`` cells become BOX (no heading passes)."""
+        kind = truth.kind.copy()
+        ok = truth.heading_ok.copy()
+        if box_mask is not None:
+            kind[box_mask] = BOX
+            ok[box_mask] = 0
+        self.kind, self.heading_ok, self.hill_side, self.n_headings = kind, ok, truth.hill, truth.n_headings
+
+    def fails_at(self, xy_m: np.ndarray, yaw_rad: np.ndarray | float) -> np.ndarray:
+        """Per world point and yaw: does the truth fail there at the nearest of its headings? (outside the
+        grid: True, the arena's edge; boxes: True). Scoring reads this."""
+        rc = self.world_to_cell(xy_m)
+        rows, cols = self.kind.shape
+        inside = (rc[:, 0] >= 0) & (rc[:, 0] < rows) & (rc[:, 1] >= 0) & (rc[:, 1] < cols)
+        out = np.ones(len(rc), bool)
+        if self.heading_ok is None:  # a Terrain built by hand: the kind map alone (every heading alike)
+            out[inside] = self.kind[rc[inside, 0], rc[inside, 1]] != GROUND
+            return out
+        k = np.broadcast_to(np.asarray(heading_index(yaw_rad, self.n_headings)), (len(rc),))[inside]
+        bits = self.heading_ok[rc[inside, 0], rc[inside, 1]]
+        out[inside] = ((bits >> k.astype(np.uint32)) & 1) == 0
+        return out
 
     def placed_counts(self) -> dict[str, int]:
         """Obstacles in the scene per kind (hill, pit, block, wall)."""
@@ -209,10 +240,15 @@ def free_space_cspace(kind: np.ndarray, cell_size_m: float, footprint_radius_m: 
     obstacles (their cells are the box's own ground plan) and the arena's edge is a wall, so the
     centre keeps the footprint radius (+ margin) from them, as :func:`free_space_for_footprint`.
     """
+    return (kind == GROUND) & box_clearance(kind, cell_size_m, footprint_radius_m)
+
+
+def box_clearance(kind: np.ndarray, cell_size_m: float, footprint_radius_m: float) -> np.ndarray:
+    """Cells whose centre keeps the footprint radius (+ margin) from every box and the arena's edge."""
     clear = kind != BOX
     clear[0, :] = clear[-1, :] = clear[:, 0] = clear[:, -1] = False
     dist_cells = cv2.distanceTransform(clear.astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
-    return (kind == GROUND) & (dist_cells * cell_size_m > footprint_radius_m + FEASIBILITY_MARGIN_M)
+    return dist_cells * cell_size_m > footprint_radius_m + FEASIBILITY_MARGIN_M
 
 
 def connected(free: np.ndarray, a_rc: tuple[int, int], b_rc: tuple[int, int]) -> bool:
@@ -371,10 +407,9 @@ def _try_generate(cfg: StereoPathConfig, rng: np.random.Generator, footprint_rad
         return None
     # the truth is vehicle-aware; the feasibility check above keeps the geometric map (the scene drawn
     # for a seed is unchanged) and the free space is also ground of the truth
-    truth_kind = classify_heightmap(heights, cell, cfg.ugv_climbable_slope_deg, cfg.ugv_climbable_step_m)
-    truth_kind[kind == BOX] = BOX
+    t.set_truth(classify_truth(heights, cell, cfg.ugv_climbable_slope_deg, cfg.ugv_climbable_step_m), kind == BOX)
     # the centre's free space on the truth: relief cells as they are (they hold the body), boxes eroded
-    t.kind, t.free_for_ugv = truth_kind, free_space_cspace(truth_kind, cell, footprint_radius_m)
+    t.free_for_ugv = free_space_cspace(t.kind, cell, footprint_radius_m)
     if not connected(t.free_for_ugv, tuple(rc[0]), tuple(rc[1])):
         return None
 
@@ -415,6 +450,7 @@ def generate(cfg: StereoPathConfig, rng: np.random.Generator, footprint_radius_m
     texture is ``cfg.ground_texture`` (another look is drawn after the scene from the same generator,
     so the scene itself, and the earth texture's pixels, do not depend on the look)."""
     t = _generate_scene(cfg, rng, footprint_radius_m)
+    assert t.heading_ok is not None, "every family sets the heading-aware truth (Terrain.set_truth)"
     if earth_texture_replaced(cfg):
         from stereopath.envs.textures import ground_texture
 
@@ -443,21 +479,29 @@ def _generate_scene(cfg: StereoPathConfig, rng: np.random.Generator, footprint_r
     )
 
 
+def vehicle_capability(climbable_slope_deg: float, climbable_step_m: float) -> VehicleCapability:
+    """The truth's vehicle limits from the config's two fields (the rest from the URDF's geometry): the
+    slope field scales the measured envelope (pitch up and down, roll) alike (``stereopath.vehicle``)."""
+    return VehicleCapability(climbable_slope_deg=float(climbable_slope_deg), climbable_step_m=float(climbable_step_m))
+
+
+def classify_truth(heights_m: np.ndarray, cell_size_m: float, climbable_slope_deg: float,
+                   climbable_step_m: float) -> VehicleTruth:
+    """The heading-aware truth of a height grid (:func:`stereopath.envs.truth.vehicle_truth`): the one rule
+    every family's truth goes through, at this climbable slope and step."""
+    return vehicle_truth(heights_m, cell_size_m, vehicle_capability(climbable_slope_deg, climbable_step_m))
+
+
 def classify_heightmap(heights_m: np.ndarray, cell_size_m: float, climbable_slope_deg: float,
                        climbable_step_m: float, *, vehicle: bool = True) -> np.ndarray:
-    """Kind map (0 ground, 1 hill, 2 pit) of a height grid: the one rule every family's truth goes through.
+    """Kind map (0 ground, 1 hill, 2 pit, 4 conditional) of a height grid.
 
-    ``vehicle=True`` (the truth): :func:`stereopath.envs.truth.vehicle_kind_map`, the UGV's
-    vehicle-aware rule (:func:`stereopath.vehicle.traversable`) at this climbable slope and step,
-    the other limits from the URDF's geometry. ``vehicle=False``: the former slope/step rule
-    (:func:`stereopath.envs.truth.shape_kind_map`), kept as ``Terrain.kind_shape``.
+    ``vehicle=True`` (the truth): the kind map of :func:`classify_truth`. ``vehicle=False``: the former
+    slope/step rule (:func:`stereopath.envs.truth.shape_kind_map`), kept as ``Terrain.kind_shape``.
     """
     if not vehicle:
         return shape_kind_map(heights_m, cell_size_m, climbable_slope_deg, climbable_step_m)
-    # one capability: the config's climbable slope is the rule's pitch AND roll limit (README "Vehicle-aware truth")
-    lim = float(climbable_slope_deg)
-    cap = VehicleCapability(climbable_slope_deg=lim, climbable_roll_deg=lim, climbable_step_m=float(climbable_step_m))
-    return vehicle_kind_map(heights_m, cell_size_m, cap)[0]
+    return classify_truth(heights_m, cell_size_m, climbable_slope_deg, climbable_step_m).kind
 
 
 def from_heightmap(cfg: StereoPathConfig, rng: np.random.Generator, footprint_radius_m: float) -> Terrain:
@@ -471,15 +515,19 @@ def from_heightmap(cfg: StereoPathConfig, rng: np.random.Generator, footprint_ra
     else:
         raw = np.asarray(cfg.heightmap, dtype=float)
     datum = float(np.median(raw)) if cfg.heightmap_datum_m is None else float(cfg.heightmap_datum_m)
-    hm = raw - datum
-    cell = float(cfg.heightmap_cell_m)  # type: ignore[arg-type]
+    # a map coarser than the rule's cell is refined, bilinearly between its nodes (as PyBullet's heightfield is
+    # linear between them), and the env (truth and PyBullet alike) uses the refined grid: the verdict on the
+    # surface does not depend on how finely the user sampled it (README "Vehicle-aware truth")
+    hm, cell, _ = resample_to_rule_cell(raw - datum, float(cfg.heightmap_cell_m))  # type: ignore[arg-type]
     size = (hm.shape[0] - 1) * cell
-    kind = classify_heightmap(hm, cell, cfg.ugv_climbable_slope_deg, cfg.ugv_climbable_step_m)
+    truth = classify_truth(hm, cell, cfg.ugv_climbable_slope_deg, cfg.ugv_climbable_step_m)
+    kind = truth.kind
     shape = classify_heightmap(hm, cell, cfg.ugv_climbable_slope_deg, cfg.ugv_climbable_step_m, vehicle=False)
     free = free_space_cspace(kind, cell, footprint_radius_m)  # the truth is a C-space map: no second erosion
     half = size / 2.0
     t = Terrain(hm - 0.0, kind, cell, (-half, -half), (0.0, 0.0), 0.0, (0.0, 0.0), cfg.goal_radius_m,
                 np.zeros((1, 1, 3), np.uint8), free_for_ugv=free, kind_shape=shape)
+    t.set_truth(truth)
     free_idx = np.argwhere(free)
     if len(free_idx) < 2:
         raise ValueError("heightmap leaves no free ground for the UGV footprint")

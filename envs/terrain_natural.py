@@ -71,6 +71,7 @@ from stereopath.envs.terrain import (
     _rect_mask,
     _uniform,
     classify_heightmap,
+    classify_truth,
     earth_texture_replaced,
     free_space_cspace,
     make_texture,
@@ -279,7 +280,8 @@ def place_scene(cfg: StereoPathConfig, rng: np.random.Generator, heights: np.nda
     n = heights.shape[0]
     coords = -half + cell * np.arange(n)
     xs, ys = np.meshgrid(coords, coords)
-    relief_kind = classify_heightmap(heights, cell, cfg.ugv_climbable_slope_deg, cfg.ugv_climbable_step_m)
+    truth = classify_truth(heights, cell, cfg.ugv_climbable_slope_deg, cfg.ugv_climbable_step_m)
+    relief_kind = truth.kind
     # the truth is a C-space map of the UGV's centre: its relief cells hold the body already (no second
     # erosion); boxes and the arena's edge keep the footprint radius (free_space_cspace)
     free = free_space_cspace(relief_kind, cell, footprint_radius_m)
@@ -339,6 +341,7 @@ def place_scene(cfg: StereoPathConfig, rng: np.random.Generator, heights: np.nda
     t = Terrain(heights, kind, cell, (-half, -half), (float(start[0]), float(start[1])), start_yaw,
                 (float(goal[0]), float(goal[1])), cfg.goal_radius_m, np.zeros((1, 1, 3), np.uint8), boxes, [], [],
                 free, requested_counts={"block": n_blocks, "wall": n_walls})
+    t.set_truth(truth, kind == BOX)
     # the former geometric map (slope / step above the limit) with the boxes, to compare against
     t.kind_shape = classify_heightmap(heights, cell, cfg.ugv_climbable_slope_deg, cfg.ugv_climbable_step_m,
                                       vehicle=False)

@@ -16,6 +16,8 @@ from dataclasses import dataclass, field, replace
 from types import MappingProxyType
 from typing import Any
 
+from stereopath.vehicle import ENVELOPE_NOMINAL_DEG, UGV, VehicleCapability
+
 _SGBM_MODES = ("sgbm", "sgbm_3way", "hh", "hh4")
 _ARUCO_DICTS = ("DICT_4X4_50", "DICT_4X4_100", "DICT_4X4_250", "DICT_5X5_50", "DICT_5X5_100",
                 "DICT_6X6_50", "DICT_6X6_250", "DICT_7X7_50", "DICT_ARUCO_ORIGINAL")
@@ -34,11 +36,11 @@ def _num(name: str, value: Any, lo: float, hi: float, *, lo_open: bool = False, 
 class UGVSpec:
     """What the UGV is and can do (the defaults are docs/CONVENTIONS.md "UGV capability")."""
 
-    footprint_radius_m: float = 0.29
-    length_m: float = 0.40
-    width_m: float = 0.32
-    climbable_slope_deg: float = 21.0  # the env's ugv_climbable_slope_deg (measured in PyBullet: README)
-    climbable_step_m: float = 0.04
+    footprint_radius_m: float = UGV.footprint_radius_m  # the one vehicle spec (stereopath.vehicle.UGV)
+    length_m: float = UGV.footprint_length_m
+    width_m: float = UGV.footprint_width_m  # across the wheels (0.41 m)
+    climbable_slope_deg: float = ENVELOPE_NOMINAL_DEG  # the env's ugv_climbable_slope_deg: scales the envelope
+    climbable_step_m: float = VehicleCapability().climbable_step_m
     marker_id: int = 0
     marker_dictionary: str = "DICT_4X4_50"
     marker_side_m: float = 0.27  # black square of the ArUco marker

@@ -1,22 +1,26 @@
 """The UGV's geometry and the vehicle-aware traversability rule (pure numpy / OpenCV, no pybullet).
 
-:data:`UGV` holds the numbers of ``assets/ugv.urdf`` (a test parses the URDF and checks them).
-:func:`traversable` answers, per cell of a height grid, *can the UGV stand and drive with its centre
-on this cell?* It is used twice: by the env on the TRUE heights (the kind map scoring reads) and, if
-perception wants, on PERCEIVED heights (the robot's own spec is not ground truth).
+:data:`UGV` holds the numbers of ``assets/ugv.urdf`` (a test parses the URDF and checks them): the one
+vehicle spec. The env (its footprint, ``info["ugv"]``), the truth, the scoring, perception's vehicle
+map (``UGVSpec``'s defaults) and the planners' inflation (``footprint_radius_m``) derive from it, and
+:class:`VehicleCapability` holds the limits (the env builds it from ``ugv_climbable_slope_deg`` and
+``ugv_climbable_step_m``; perception from the same two numbers in ``info["ugv"]``).
+:func:`traversable_by_heading` answers, per cell of a height grid and per heading, *can the UGV stand and
+drive with its centre on this cell, heading this way?* It is used twice: by the env on the TRUE heights
+(the truth scoring reads) and, if perception wants, on PERCEIVED heights (the robot's own spec is not
+ground truth). :func:`traversable` is its heading-free summary (every heading passes).
 
-The rule (``VehicleCapability`` holds its limits), for the UGV centred on a cell at each of
-``n_headings`` headings (8 by default, 45 deg apart; heading and reverse heading differ because the
-caster sits behind the axle):
+The rule (``VehicleCapability`` holds its limits), for the UGV centred on a cell at each heading
+(``n_headings``, 16 by default, 22.5 deg apart; heading and reverse heading differ because the caster sits
+behind the axle):
 
 1. **Contacts.** The two wheels (spheres of radius ``wheel_radius_m`` at body (0, +-half track)) and
    the caster (body (-caster_x, 0)) rest on the terrain: a wheel's contact height is the highest of
    the terrain under it lowered by the sphere's profile (a grey dilation over the wheel's disc); the
    caster's is the terrain under it. The three contacts give the contact plane.
-2. **Slope** (``SLOPE``): the plane's pitch exceeds ``climbable_slope_deg`` (downhill the centre of mass
-   passes ahead of the axle near atan(0.04 / 0.10) = 21.8 deg), its roll ``climbable_roll_deg`` (a cross
-   slope slides and tips), or its tilt the larger of the two. At the worst heading a plane meets the
-   slope limit, so for a plane the map equals today's ``slope > limit`` rule.
+2. **Slope** (``SLOPE``): the plane's tilt exceeds the slope envelope at the direction of travel relative
+   to the plane's uphill direction (:data:`SLOPE_ENVELOPE_DEG`, measured in PyBullet: 25.6 deg straight up,
+   31.8 across, 20.8 straight down, interpolated between; scaled by ``climbable_slope_deg``).
 3. **Step** (``STEP``): under a wheel or the caster the terrain jumps by more than ``climbable_step_m``
    between neighbouring cells (largest 4-neighbour difference over the contact's disc).
 4. **Roughness** (``ROUGH``): a wheel is perched: held up by a bump or edge within its radius by
@@ -26,19 +30,22 @@ caster sits behind the axle):
    axle (nose: the approach angle), between axle and caster (high-centring on a ridge or a ditch edge)
    or behind the caster (departure angle).
 
-A cell is untraversable when the rule fails at ONE of the headings (the worst heading): the
-planners are heading-free grid planners, and for a plain slope this is exactly today's rule. The
-body checks make the map a configuration-space map of the UGV's centre: an obstacle's untraversable
-area reaches out by up to the chassis' half-length (the nose meets a wall 0.20 m ahead of the centre).
+**Resolution.** The step and roughness checks compare neighbouring samples, so on a coarse grid a slope
+would read as a step (a 10 deg ramp on 0.25 m cells rises 4.4 cm a cell). A grid coarser than
+:data:`RULE_CELL_M` is therefore refined first, bilinearly between its nodes as PyBullet's heightfield is
+linear between them (:func:`resample_to_rule_cell`), and the rule runs on the refined surface: the
+verdict on a surface does not depend on how finely it was sampled (the env gives PyBullet the refined
+grid of a user's coarse heightmap too, ``envs.terrain.from_heightmap``).
 
-Approach angle vs ``climbable_slope_deg``: the nose overhangs the axle by 0.20 m at 0.04 m clearance,
-so driving from flat ground onto a plane ramp the nose meets the ramp when the ramp is steeper than
-:func:`approach_angle_deg` (~11.7 deg with the wheel's profile). The 21 deg slope limit (the env passes
-``ugv_climbable_slope_deg``) is the
-limit on a plane; where a ramp starts with a sharp crease from flat ground the body check binds
-first (cells at the foot of a 13 deg crease are ``APPROACH``), with a gradual transition (curvature
-radius >~ 1 m) the traction limit binds. The limits' values were checked against PyBullet
-(``benchmarks/truth_vs_physics.py``, README "Vehicle-aware truth").
+The body checks make the map a configuration-space map of the UGV's centre: an obstacle's
+untraversable area reaches out by up to the chassis' half-length (the nose meets a wall 0.20 m ahead of
+the centre).
+
+Approach angle: the nose overhangs the axle by 0.20 m at 0.04 m clearance, so driving from flat ground
+onto a plane ramp the nose meets the ramp when the ramp is steeper than :func:`approach_angle_deg`
+(~11.7 deg with the wheel's profile): where a ramp starts with a sharp crease the body check binds
+first, with a gradual transition (curvature radius >~ 1 m) the slope envelope binds. The limits were
+checked against PyBullet drive by drive (``benchmarks/truth_vs_physics.py``, README "Vehicle-aware truth").
 """
 
 from __future__ import annotations
@@ -69,6 +76,23 @@ class UGVGeometry:
     caster_x_m: float = -0.15
     caster_z_m: float = -0.065
     caster_radius_m: float = 0.035
+    wheel_width_m: float = 0.04  # the wheels' visual cylinder length (their collision shape is a sphere)
+
+    @property
+    def footprint_length_m(self) -> float:
+        """The UGV's plan-view length: the chassis (0.40 m)."""
+        return self.chassis_length_m
+
+    @property
+    def footprint_width_m(self) -> float:
+        """The UGV's plan-view width: across the wheels' outer faces (0.41 m)."""
+        return max(self.chassis_width_m, 2 * self.wheel_y_m + self.wheel_width_m)
+
+    @property
+    def footprint_radius_m(self) -> float:
+        """The footprint's circumscribed radius, rounded up to the cm (0.29 m): the planners' inflation, the
+        env's clearance from boxes and the arena's edge."""
+        return math.ceil(100 * math.hypot(self.footprint_length_m / 2, self.footprint_width_m / 2) - 1e-9) / 100
 
     @property
     def ground_clearance_m(self) -> float:
@@ -103,25 +127,76 @@ def departure_angle_deg(g: UGVGeometry = UGV) -> float:
     return math.degrees(math.atan2(g.ground_clearance_m, g.rear_overhang_m))
 
 
+#: The slope envelope measured in PyBullet (``benchmarks/slope_envelope.py``): the steepest smooth ramp
+#: [deg] the UGV drives over without stall, tip, wheel-contact loss or body contact, by the direction of
+#: travel relative to the ramp's uphill direction (0 = straight up, 90 = across, 180 = straight down), at
+#: 22.5 deg steps (the vehicle is left-right symmetric: -phi = phi). Downhill binds (the centre of mass,
+#: 4 cm behind the axle, passes ahead of it near atan(0.04 / 0.10) and the nose drops onto the ground);
+#: uphill the wheels lose traction as the load moves onto the frictionless caster; across, the UGV holds
+#: on up to ~32 deg; on diagonals uphill the wheels must hold the cross-slope pull too. Bisected to
+#: 0.07 deg per direction with the benchmark's own drive (0.3 m/s, 240 Hz, the env's motors and friction).
+SLOPE_ENVELOPE_PHI_DEG = (0.0, 22.5, 45.0, 67.5, 90.0, 112.5, 135.0, 157.5, 180.0)
+SLOPE_ENVELOPE_DEG = (25.59, 22.66, 24.03, 27.09, 31.81, 31.88, 28.14, 22.16, 20.84)
+#: the nominal climbable slope the envelope was measured at (``ugv_climbable_slope_deg``'s default); another
+#: value scales every direction's limit alike: tan(limit) * tan(value) / tan(this)
+ENVELOPE_NOMINAL_DEG = 21.0
+#: the rule's coarsest cell [m]: a grid coarser than this is refined (bilinear, by an integer factor, its
+#: nodes kept) before the rule runs, so that a slope sampled on a coarse grid is not read as a step
+RULE_CELL_M = 0.0625
+#: headings of the truth (and default of the rule): 16, 22.5 deg apart, yaw from +x towards +y
+N_TRUTH_HEADINGS = 16
+
+
 @dataclass(frozen=True)
 class VehicleCapability:
-    """Limits of the rule (defaults: see README "Vehicle-aware truth" for their derivation)."""
+    """Limits of the rule (defaults: see README "Vehicle-aware truth" for their derivation).
 
-    climbable_slope_deg: float = 21.0  # contact-plane tilt limit (measured: see README "Vehicle-aware truth")
-    climbable_roll_deg: float = 21.0  # contact-plane roll limit across the heading (PyBullet holds ~21.5: cross slopes)
+    ``climbable_slope_deg`` is the vehicle's nominal slope rating; the rule's slope limit per direction of
+    travel is the measured envelope (:data:`SLOPE_ENVELOPE_DEG`) scaled by it (:meth:`slope_limit_tan`), so
+    one number moves pitch (up and down) and roll alike. ``n_headings`` evenly spaced headings.
+    """
+
+    climbable_slope_deg: float = ENVELOPE_NOMINAL_DEG  # nominal rating; the envelope is scaled by it
     climbable_step_m: float = 0.04  # largest neighbour-to-neighbour jump under a wheel / the caster
     ground_clearance_m: float = UGV.ground_clearance_m  # chassis underside over the contact plane (0.04 m)
-    n_headings: int = 8
+    n_headings: int = N_TRUTH_HEADINGS
 
     def __post_init__(self) -> None:
-        for name, lo, hi in (("climbable_slope_deg", 1.0, 60.0), ("climbable_roll_deg", 1.0, 60.0),
-                             ("climbable_step_m", 0.0, 0.5),
+        for name, lo, hi in (("climbable_slope_deg", 1.0, 60.0), ("climbable_step_m", 0.0, 0.5),
                              ("ground_clearance_m", 0.0, 0.5)):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and lo <= v <= hi):
                 raise ValueError(f"{name}={v!r} must be a number in [{lo}, {hi}]")
         if not (isinstance(self.n_headings, int) and 1 <= self.n_headings <= 64):
             raise ValueError(f"n_headings={self.n_headings!r} must be an integer in [1, 64]")
+
+    def slope_limit_tan(self) -> tuple[np.ndarray, np.ndarray]:
+        """(phi [rad], tan of the slope limit) at the envelope's directions, scaled by ``climbable_slope_deg``."""
+        scale = math.tan(math.radians(self.climbable_slope_deg)) / math.tan(math.radians(ENVELOPE_NOMINAL_DEG))
+        return (np.radians(SLOPE_ENVELOPE_PHI_DEG),
+                np.tan(np.radians(SLOPE_ENVELOPE_DEG)) * scale)
+
+    def slope_limit_deg(self, phi_deg: float) -> float:
+        """The slope limit [deg] for travel at ``phi_deg`` from the uphill direction (0 up, 180 down)."""
+        phis, tans = self.slope_limit_tan()
+        phi = abs(math.remainder(math.radians(phi_deg), 2 * math.pi))
+        return math.degrees(math.atan(float(np.interp(phi, phis, tans))))
+
+    @property
+    def climbable_roll_deg(self) -> float:
+        """Across the slope (phi = 90 deg) [deg]."""
+        return self.slope_limit_deg(90.0)
+
+    @property
+    def worst_slope_deg(self) -> float:
+        """The smallest limit over all directions (downhill) [deg]: a slope below it is climbable at every heading."""
+        return float(np.degrees(np.arctan(np.min(self.slope_limit_tan()[1]))))
+
+
+def heading_index(yaw_rad: float | np.ndarray, n_headings: int = N_TRUTH_HEADINGS) -> np.ndarray | int:
+    """The truth heading nearest to ``yaw_rad`` (index k of k * 2 pi / n_headings)."""
+    k = np.rint(np.asarray(yaw_rad, dtype=float) / (2 * math.pi / n_headings)).astype(int) % n_headings
+    return int(k) if np.ndim(k) == 0 else k
 
 
 def _shift(a: np.ndarray, dx_cells: float, dy_cells: float, nearest: bool = False) -> np.ndarray:
@@ -133,16 +208,21 @@ def _shift(a: np.ndarray, dx_cells: float, dy_cells: float, nearest: bool = Fals
 
 
 def _sphere_dilate(h: np.ndarray, cell_m: float, radius_m: float) -> np.ndarray:
-    """Height of a sphere's lowest point resting on ``h`` at each cell (grey dilation by its profile)."""
+    """Height of a sphere's lowest point resting on ``h`` at each cell (grey dilation by its profile).
+
+    The profile is taken at every grid node within the radius (the terrain's peaks lie on its nodes) and
+    on rings between them (8 radii x 16 directions, bilinear: PyBullet's surface between the nodes), so
+    that on a slope the contact, ``radius * sin(slope)`` off the centre, is found at any cell size."""
     n = int(math.floor(radius_m / cell_m))
     out = h.copy()
-    for dr in range(-n, n + 1):
-        for dc in range(-n, n + 1):
-            d = math.hypot(dr, dc) * cell_m
-            if (dr == 0 and dc == 0) or d > radius_m:
-                continue
-            drop = radius_m - math.sqrt(radius_m ** 2 - d ** 2)
-            out = np.maximum(out, _shift(h, dc, dr) - np.float32(drop))
+    offsets = [(float(dc), float(dr)) for dr in range(-n, n + 1) for dc in range(-n, n + 1)
+               if (dr or dc) and math.hypot(dr, dc) * cell_m <= radius_m]
+    offsets += [(d * math.cos(t) / cell_m, d * math.sin(t) / cell_m)
+                for d in (radius_m * i / 8 for i in range(1, 9)) for t in (2 * math.pi * j / 16 for j in range(16))]
+    for dc, dr in offsets:
+        d = math.hypot(dr, dc) * cell_m
+        drop = radius_m - math.sqrt(max(radius_m ** 2 - d ** 2, 0.0))
+        out = np.maximum(out, _shift(h, dc, dr) - np.float32(drop))
     return out
 
 
@@ -158,16 +238,39 @@ def step_map(h: np.ndarray) -> np.ndarray:
     return s
 
 
-def traversable(heights_m: np.ndarray, cell_size_m: float, capability: VehicleCapability | None = None,
-                geometry: UGVGeometry = UGV,
-                headings_rad: Sequence[float] | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Per cell: can the UGV centred there stand and drive at every heading? (see the module doc).
+def resample_to_rule_cell(heights_m: np.ndarray, cell_size_m: float) -> tuple[np.ndarray, float, int]:
+    """``(heights, cell, k)``: the grid refined by the integer factor ``k = ceil(cell / RULE_CELL_M)``
+    (bilinear between the nodes, every node kept: node (r, c) becomes (k r, k c)), or itself when ``k = 1``.
 
-    ``heights_m``: (rows, cols) finite heights [m], row ~ +y, col ~ +x; ``cell_size_m`` > 0.
-    Returns ``(ok, reasons)``: ``ok`` bool (rows, cols); ``reasons`` uint8 bit mask of the failed
-    checks (``SLOPE | STEP | ROUGH | APPROACH | BELLY | DEPARTURE``, 0 where ok), OR-ed over headings.
-    The grid is extended by edge replication where the footprint leaves it. ``headings_rad`` replaces
-    the capability's ``n_headings`` evenly spaced headings (yaw from +x towards +y) by these.
+    PyBullet's heightfield is linear between its nodes; so is this refinement, so a ramp stays a ramp
+    (no 4 cm "step" from one coarse cell of slope)."""
+    h = np.asarray(heights_m, dtype=float)
+    k = max(1, int(math.ceil(cell_size_m / RULE_CELL_M - 1e-9)))
+    if k == 1:
+        return h, float(cell_size_m), 1
+    rows, cols = h.shape
+    fr, fc = np.arange((rows - 1) * k + 1) / k, np.arange((cols - 1) * k + 1) / k
+    r0 = np.minimum(fr.astype(int), rows - 2)
+    c0 = np.minimum(fc.astype(int), cols - 2)
+    tr, tc = (fr - r0)[:, None], (fc - c0)[None, :]
+    a, b = h[r0][:, c0], h[r0][:, c0 + 1]
+    c, d = h[r0 + 1][:, c0], h[r0 + 1][:, c0 + 1]
+    return (1 - tr) * ((1 - tc) * a + tc * b) + tr * ((1 - tc) * c + tc * d), float(cell_size_m) / k, k
+
+
+def traversable_by_heading(heights_m: np.ndarray, cell_size_m: float, capability: VehicleCapability | None = None,
+                           geometry: UGVGeometry = UGV,
+                           headings_rad: Sequence[float] | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Per cell and heading: can the UGV centred there, heading that way, stand and drive? (module doc).
+
+    ``heights_m``: (rows, cols) finite heights [m], row ~ +y, col ~ +x; ``cell_size_m`` in [0.005, 1.0].
+    Headings: the capability's ``n_headings`` evenly spaced yaws (k * 2 pi / n, from +x towards +y), or
+    ``headings_rad`` (at most 32). Returns ``(ok_bits, reasons)``: ``ok_bits`` uint32 (rows, cols), bit k
+    set where the rule passes at heading k; ``reasons`` uint8 bit mask of the failed checks OR-ed over
+    the headings. A grid coarser than :data:`RULE_CELL_M` is refined first (:func:`resample_to_rule_cell`)
+    and the rule runs on the refined surface, each node keeping its own verdict (so a map and its bilinear
+    refinements get the same verdicts at its nodes); the grid is extended by edge replication where the
+    footprint leaves it.
     """
     cap = capability if capability is not None else VehicleCapability()
     h = np.asarray(heights_m)
@@ -177,8 +280,30 @@ def traversable(heights_m: np.ndarray, cell_size_m: float, capability: VehicleCa
         raise ValueError("heights_m must be finite everywhere (fill unknown cells before calling traversable)")
     if not (isinstance(cell_size_m, (int, float)) and math.isfinite(cell_size_m) and 0.005 <= cell_size_m <= 1.0):
         raise ValueError(f"cell_size_m={cell_size_m!r} must be a number in [0.005, 1.0]")
-    g = geometry
-    cell = float(cell_size_m)
+    heads = ([2 * math.pi * k / cap.n_headings for k in range(cap.n_headings)] if headings_rad is None
+             else [float(t) for t in headings_rad])
+    if not 1 <= len(heads) <= 32:
+        raise ValueError(f"headings_rad must hold 1 to 32 headings, got {len(heads)}")
+    fine, cell, k = resample_to_rule_cell(h, float(cell_size_m))
+    ok_bits, reasons = _rule(fine, cell, cap, geometry, heads)
+    return np.ascontiguousarray(ok_bits[::k, ::k]), np.ascontiguousarray(reasons[::k, ::k])
+
+
+def traversable(heights_m: np.ndarray, cell_size_m: float, capability: VehicleCapability | None = None,
+                geometry: UGVGeometry = UGV,
+                headings_rad: Sequence[float] | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Per cell: can the UGV centred there stand and drive at EVERY heading? (the heading-free verdict of
+    :func:`traversable_by_heading`, same arguments). Returns ``(ok, reasons)``: ``ok`` bool (rows, cols);
+    ``reasons`` uint8 bit mask of the failed checks (0 where ok), OR-ed over headings."""
+    cap = capability if capability is not None else VehicleCapability()
+    n = cap.n_headings if headings_rad is None else len(headings_rad)
+    ok_bits, reasons = traversable_by_heading(heights_m, cell_size_m, cap, geometry, headings_rad)
+    return ok_bits == np.uint32((1 << n) - 1), reasons
+
+
+def _rule(h: np.ndarray, cell: float, cap: VehicleCapability, g: UGVGeometry,
+          heads: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
+    """The rule on a grid at the rule's cell: (ok bits per heading, reasons OR-ed)."""
     ref = float(np.median(h))
     h32 = (h - ref).astype(np.float32)  # float32 relative heights: cv2's fast path, mm-exact here
     wheel_h = _sphere_dilate(h32, cell, g.wheel_radius_m)
@@ -187,8 +312,8 @@ def traversable(heights_m: np.ndarray, cell_size_m: float, capability: VehicleCa
     step = step_map(h32)
     wheel_step = cv2.dilate(step, cv2.getStructuringElement(
         cv2.MORPH_ELLIPSE, (2 * int(g.wheel_radius_m / 2 / cell) + 1,) * 2))
-    tan_slope = math.tan(math.radians(cap.climbable_slope_deg))
-    tan_roll = math.tan(math.radians(cap.climbable_roll_deg))
+    env_phi, env_tan = cap.slope_limit_tan()
+    env_phi32, env_tan32 = env_phi.astype(np.float32), env_tan.astype(np.float32)
     # chassis sample points in the body frame, half a cell apart along x (the body's centre line and both
     # sides), each taking the grid node nearest to it: the terrain's peaks lie on its nodes (PyBullet's
     # heightfield is linear between them), so every node under the body is tested. The node taken lies
@@ -197,14 +322,13 @@ def traversable(heights_m: np.ndarray, cell_size_m: float, capability: VehicleCa
     reach = g.chassis_length_m / 2 - 0.5 * cell
     xs = np.linspace(-reach, reach, int(math.ceil(2 * reach / (0.5 * cell))) + 1)
     reasons = np.zeros(h.shape, np.uint8)
+    ok_bits = np.zeros(h.shape, np.uint32)
     rows, cols = h.shape
     pad = int(math.ceil(math.hypot(g.chassis_length_m / 2, g.wheel_y_m + g.wheel_radius_m) / cell)) + 2
     pads = {id(a_): cv2.copyMakeBorder(a_, pad, pad, pad, pad, cv2.BORDER_REPLICATE)
             for a_ in (h32, caster_h, wheel_step, step, perched)}
     a, b = g.wheel_y_m, -g.caster_x_m
-    heads = ([2 * math.pi * k / cap.n_headings for k in range(cap.n_headings)] if headings_rad is None
-             else [float(t) for t in headings_rad])
-    for th in heads:
+    for bit, th in enumerate(heads):
         c, s = math.cos(th), math.sin(th)
 
         def at(src: np.ndarray, bx: float, by: float, nearest: bool = False, c: float = c,
@@ -219,13 +343,18 @@ def traversable(heights_m: np.ndarray, cell_size_m: float, capability: VehicleCa
 
         zl, zr, zc = at(wheel_h, 0.0, a), at(wheel_h, 0.0, -a), at(caster_h, -b, 0.0)
         zm = 0.5 * (zl + zr)
-        gx = (zm - zc) / b  # plane slope along body x
+        gx = (zm - zc) / b  # plane slope along body x (> 0: nose up, travelling uphill)
         gy = (zl - zr) / (2 * a)  # along body y
         bad = np.zeros(h.shape, np.uint8)
-        # pitch (nose up or down) against the slope limit, roll against the roll limit, and the tilt
-        # against the larger of the two: on a plane the worst heading meets the slope limit
-        tilt = np.hypot(gx, gy)
-        bad[(np.abs(gx) > tan_slope) | (np.abs(gy) > tan_roll) | (tilt > max(tan_slope, tan_roll))] |= SLOPE
+        # the contact plane's tilt against the measured envelope at the direction of travel relative to
+        # its uphill direction (0 = up, pi = down; the vehicle is left-right symmetric). Its pitch takes the
+        # wheel's profile at the caster's place too: on a slope a sphere's lowest point lies r (1/cos - 1)
+        # above the plane, so spheres of two radii would tilt a plane by ~1 deg at 21 deg; with one radius
+        # the plane's slope is the terrain's (the envelope is in the terrain's slope)
+        gx_plane = (zm - at(wheel_h, -b, 0.0)) / b
+        tilt = np.hypot(gx_plane, gy)
+        phi = np.arctan2(np.abs(gy), gx_plane)
+        bad[tilt > np.interp(phi, env_phi32, env_tan32)] |= SLOPE
         # the body checks also with the caster on the grid node nearest to it: a caster riding a crest
         # between this cell's pose and the next tips the nose down (the caster is 2.4 cells behind)
         zc_node = np.maximum(zc, at(caster_h, -b, 0.0, True))
@@ -252,7 +381,8 @@ def traversable(heights_m: np.ndarray, cell_size_m: float, capability: VehicleCa
         perch = np.maximum(at(perched, 0.0, a, True), at(perched, 0.0, -a, True))
         bad[perch > cap.climbable_step_m] |= ROUGH
         reasons |= bad
-    return reasons == 0, reasons
+        ok_bits[bad == 0] |= np.uint32(1 << bit)
+    return ok_bits, reasons
 
 
 def reason_counts(reasons: np.ndarray) -> dict[str, int]:
@@ -260,6 +390,7 @@ def reason_counts(reasons: np.ndarray) -> dict[str, int]:
     return {name: int(np.count_nonzero(reasons & bit)) for bit, name in REASON_NAMES.items()}
 
 
-__all__ = ["APPROACH", "BELLY", "DEPARTURE", "REASON_NAMES", "ROUGH", "SLOPE", "STEP", "UGV", "UGVGeometry",
-           "VehicleCapability", "approach_angle_deg", "departure_angle_deg", "reason_counts", "step_map",
-           "traversable"]
+__all__ = ["APPROACH", "BELLY", "DEPARTURE", "ENVELOPE_NOMINAL_DEG", "N_TRUTH_HEADINGS", "REASON_NAMES", "ROUGH",
+           "RULE_CELL_M", "SLOPE", "SLOPE_ENVELOPE_DEG", "SLOPE_ENVELOPE_PHI_DEG", "STEP", "UGV", "UGVGeometry",
+           "VehicleCapability", "approach_angle_deg", "departure_angle_deg", "heading_index", "reason_counts",
+           "resample_to_rule_cell", "step_map", "traversable", "traversable_by_heading"]

@@ -238,9 +238,12 @@ def test_mixed_is_natural_relief_with_the_blobs_hills_and_pits_on_it() -> None:
         counts = t.obstacle_counts()
         assert counts["hill"]["requested"] == 2 and counts["pit"]["requested"] == 1
         assert counts["hill"]["placed"] + counts["pit"]["placed"] >= 2, counts  # room for most of them
-        for rel in t.reliefs:  # a steep blob: its centre is the truth's hill or pit
-            kind = int(t.kind_at(np.array([rel.center_xy_m]))[0])
-            assert kind == (HILL if rel.height_m > 0 else PIT), (seed, rel)
+        for rel in t.reliefs:  # a steep blob: its flank is the truth's hill or pit (every heading fails), its
+            # centre no ground (a plateau too small to stand on at every heading: hill, pit or conditional)
+            c = np.array(rel.center_xy_m)
+            assert int(t.kind_at(c[None])[0]) != GROUND, (seed, rel)
+            on_flank = c + (rel.radius_m - 0.5 * rel.flank_width_m) * np.array([[1, 0], [0, 1], [-1, 0], [0, -1]])
+            assert np.all(np.isin(t.kind_at(on_flank), (HILL, PIT))), (seed, rel)
         # the relief under them is the natural family's: the same draws, the blobs added on top
         rng = np.random.default_rng(seed)
         h = natural_heights(cfg, rng)
@@ -444,7 +447,9 @@ def test_ramp_and_mound_feet_are_rounded_so_the_slope_limit_decides() -> None:
         _, rs_sharp = traversable(sharp, 0.0625, cap)
         _, rs_round = traversable(round_, 0.0625, cap)
         foot = np.abs(r - 2.5) < 0.1
-        assert np.mean((rs_sharp[foot] & APPROACH) > 0) > 0.9  # the crease stops the nose
+        # the crease stops the nose (0.90 of the foot cells at 17 deg since the wheels' spheres rest on a slope
+        # where they touch it, 2.5 mm higher than before at 17 deg; the bound was 0.9)
+        assert np.mean((rs_sharp[foot] & APPROACH) > 0) > 0.85
         if climbable:
             assert np.mean(rs_round[foot | flank] == 0) > 0.97
         else:
@@ -546,7 +551,8 @@ def test_cli_episode_heightmap_each_file_type(kind: str, map_files: dict[str, Pa
     assert cfg.heightmap_path == str(map_files[kind]) and cfg.heightmap_cell_m == pytest.approx(0.0625)
     assert t.texture_rgb.shape == (64, 64, 3)
     if kind == "png":
-        assert t.heights_m[75, 75] == 1.0 and t.heights_m[10, 10] == 0.0 and t.kind[75, 75] != GROUND
+        # the plateau's cliff is an obstacle; its 1.9 m wide top is ground (ground wherever it lies)
+        assert t.heights_m[75, 75] == 1.0 and t.heights_m[10, 10] == 0.0 and t.kind[75, 60] != GROUND
     else:
         h = _map()
         tol = 1e-4 if kind == "tif" else 1e-9  # float32 in the GeoTIFF

@@ -18,8 +18,6 @@ from stereopath.envs.terrain import (
     BOX,
     FEASIBILITY_MARGIN_M,
     GROUND,
-    HILL,
-    PIT,
     classify_heightmap,
     free_space_cspace,
     generate,
@@ -48,7 +46,9 @@ needs_dem = pytest.mark.skipif(DEM is None, reason="external DEM missing: ../sha
 def test_the_config_capability_is_the_rules_limit() -> None:
     cfg = StereoPathConfig()
     cap = VehicleCapability()
-    assert cfg.ugv_climbable_slope_deg == cap.climbable_slope_deg == cap.climbable_roll_deg
+    assert cfg.ugv_climbable_slope_deg == cap.climbable_slope_deg
+    # the measured envelope at its nominal rating: downhill binds (just below it), across is steeper
+    assert cap.worst_slope_deg <= cap.climbable_slope_deg < cap.climbable_roll_deg
     assert cfg.ugv_climbable_step_m == cap.climbable_step_m
     n = 49
     xs = (np.arange(n) - n // 2) * CELL
@@ -125,7 +125,7 @@ def _free_space_counts_the_body_once(t) -> None:
     boxes = np.argwhere(t.kind == BOX)
     reach = UGV_FOOTPRINT_RADIUS_M + FEASIBILITY_MARGIN_M
     # ground cells next to a hill/pit cell, far from every box and the edge, are free (no second erosion)
-    relief = np.isin(t.kind, (HILL, PIT))
+    relief = (t.kind != GROUND) & (t.kind != BOX)  # failing at every heading (hill, pit) or at some
     near_relief = np.zeros_like(relief)
     near_relief[1:-1, 1:-1] = (relief[:-2, 1:-1] | relief[2:, 1:-1] | relief[1:-1, :-2] | relief[1:-1, 2:])
     edge_m = np.minimum.reduce([rows, cols, t.kind.shape[0] - 1 - rows, t.kind.shape[1] - 1 - cols]) * t.cell_size_m

@@ -1,0 +1,67 @@
+"""The UGV's slope envelope in PyBullet: the steepest smooth ramp it drives over, by direction of travel.
+
+For each direction phi (deg from the ramp's uphill direction: 0 = straight up, 90 = across, 180 = straight
+down), the real UGV is driven over a 0.4 m smooth ramp (``truth_vs_physics.smooth_ramp``: Gaussian-rounded
+ends, its steepest slope the one drawn) with the validation benchmark's own ``drive`` (0.3 m/s, 240 Hz, the
+env's motors and friction; fail = stall, tip, wheel-contact loss or body contact), and the slope at which
+it first fails is bisected inside a bracket to ``--tol`` deg. The result is ``stereopath.vehicle``'s
+``SLOPE_ENVELOPE_DEG`` (the vehicle is left-right symmetric, so 0-180 deg covers every heading).
+
+    python benchmarks/slope_envelope.py [--tol 0.07] [--json PATH]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import truth_vs_physics as tvp  # noqa: E402
+
+from stereopath.envs.sim import Sim  # noqa: E402
+from stereopath.vehicle import SLOPE_ENVELOPE_DEG, SLOPE_ENVELOPE_PHI_DEG  # noqa: E402
+
+
+def passes(sim: Sim, slope_deg: float, phi_deg: float) -> bool:
+    X, _ = tvp.grid()
+    return bool(tvp.drive(sim, tvp._terrain_of(tvp.smooth_ramp(slope_deg, X)), phi_deg, 0.0)["pass"])
+
+
+def bisect(sim: Sim, phi_deg: float, lo: float, hi: float, tol: float) -> tuple[float, float]:
+    """(last passing, first failing) slope [deg]; the bracket is widened until lo passes and hi fails."""
+    while not passes(sim, lo, phi_deg):
+        lo -= 2.0
+    while passes(sim, hi, phi_deg):
+        hi += 2.0
+    while hi - lo > tol:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if passes(sim, mid, phi_deg) else (lo, mid)
+    return lo, hi
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--tol", type=float, default=0.07, help="bisection tolerance [deg]")
+    ap.add_argument("--json", type=Path, default=None)
+    a = ap.parse_args(argv)
+    sim = Sim(tvp.PHYSICS_HZ)
+    out = []
+    try:
+        for phi, committed in zip(SLOPE_ENVELOPE_PHI_DEG, SLOPE_ENVELOPE_DEG, strict=True):
+            lo, hi = bisect(sim, phi, committed - 1.0, committed + 1.0, a.tol)
+            out.append({"phi_deg": phi, "pass_deg": lo, "fail_deg": hi, "limit_deg": round(0.5 * (lo + hi), 2),
+                        "committed_deg": committed})
+            print(f"phi {phi:6.1f} deg: passes {lo:.3f}, fails {hi:.3f} -> limit {0.5 * (lo + hi):.2f} deg "
+                  f"(stereopath.vehicle.SLOPE_ENVELOPE_DEG: {committed})", flush=True)
+    finally:
+        sim.close()
+    if a.json is not None:
+        a.json.write_text(json.dumps(out, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
