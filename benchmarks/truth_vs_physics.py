@@ -70,6 +70,16 @@ import cv2
 import numpy as np
 
 from stereopath.envs.config import StereoPathConfig
+from stereopath.envs.physical_events import (
+    BODY_CONTACT_S,
+    CONTACT_M,
+    EVENT_KINDS,
+    STALL_MIN_M,
+    STALL_WINDOW_S,
+    TIP_DEG,
+    WHEEL_LOSS_S,
+    PhysicalEventDetector,
+)
 from stereopath.envs.sim import SOLVER_ITERATIONS, Sim, wheel_targets
 from stereopath.envs.terrain import GROUND, Terrain, classify_heightmap, generate
 from stereopath.vehicle import REASON_NAMES, VehicleCapability, approach_angle_deg, traversable
@@ -80,11 +90,6 @@ SIDE_M = 3.5  # patch side [m]
 DRIVE_M = 2.4  # drive length through the centre [m]
 SPEED_MPS = 0.3
 PHYSICS_HZ = CFG.physics_hz
-STALL_WINDOW_S, STALL_MIN_M = 2.0, 0.10
-TIP_DEG = 40.0
-WHEEL_LOSS_S = 0.25
-BODY_CONTACT_S = 0.1
-CONTACT_M = 0.001  # a contact point closer than this counts as touching
 ALL8 = [(float(h), 0.0) for h in range(0, 360, 45)]
 DRIVES: dict[str, list[tuple[float, float]]] = {
     "x1d": [(0.0, 0.0), (45.0, 0.0), (135.0, 0.0), (180.0, 0.0), (90.0, 0.0)],  # + lanes at 90 (x1d_drives)
@@ -333,13 +338,16 @@ def _terrain_of(h: np.ndarray) -> Terrain:
                    (0.0, 0.0), 0.0, (SIDE_M, SIDE_M), 0.01, np.full((4, 4, 3), 128, np.uint8))
 
 
-def _touch(points: tuple) -> bool:
-    """PyBullet reports points up to its contact threshold apart: a touch is a distance <= 1 mm."""
-    return any(p[8] <= CONTACT_M for p in points)
+FAILS = EVENT_KINDS  # ("stall", "tip", "wheel_loss", "body_contact")
 
 
 def drive(sim: Sim, terrain: Terrain, heading_deg: float, lane_m: float = 0.0) -> dict:
-    """Drive the UGV along one line through ``terrain``'s centre; the measured verdict and its causes."""
+    """Drive the UGV along one line through ``terrain``'s centre; the measured verdict and its causes.
+
+    The env's detector (:class:`~stereopath.envs.physical_events.PhysicalEventDetector`) is fed every
+    physics step with the progress along the line as its stall coordinate; the drive stops at its first
+    event (the cause recorded: the first of tip, wheel loss, body contact, stall entered at that step).
+    Not reaching the end within 3x the nominal time is a stall too (this benchmark's own rule)."""
     start, end, d = drive_line(heading_deg, lane_m)
     nrm = np.array([-d[1], d[0]])
     yaw0 = math.radians(heading_deg)
@@ -347,17 +355,12 @@ def drive(sim: Sim, terrain: Terrain, heading_deg: float, lane_m: float = 0.0) -
     sim.load_terrain(terrain)
     sim.load_ugv((float(start[0]), float(start[1])), yaw0, 0.0, 0, terrain=terrain)
     sim.settle_ugv()
-    c, ugv, ter = sim.client, sim.body("ugv"), sim.body("terrain")
-    wheels = [sim._joints["left_wheel_joint"], sim._joints["right_wheel_joint"]]
     dt = 1.0 / PHYSICS_HZ
     nominal_s = DRIVE_M / SPEED_MPS
-    hist: list[float] = []
-    wheel_off = [0, 0]
-    body_on = 0
-    res = {"stall": False, "tip": False, "wheel_loss": False, "body_contact": False, "max_tilt_deg": 0.0}
+    det = PhysicalEventDetector(dt)
+    res = {k: False for k in FAILS} | {"max_tilt_deg": 0.0}
     t = 0.0
     reached = False
-    win = int(STALL_WINDOW_S * PHYSICS_HZ)
     while t < 3.0 * nominal_s:
         pose = sim.ugv_pose()
         rel = pose[:2] - start
@@ -370,33 +373,18 @@ def drive(sim: Sim, terrain: Terrain, heading_deg: float, lane_m: float = 0.0) -
         sim.set_wheel_speeds_radps(*wheel_targets(SPEED_MPS, omega))
         sim.step()
         t += dt
-        rot = sim.ugv_rotation()
-        tilt = math.degrees(math.acos(float(np.clip(rot[2, 2], -1.0, 1.0))))
-        res["max_tilt_deg"] = max(res["max_tilt_deg"], tilt)
-        if tilt > TIP_DEG:
-            res["tip"] = True
-            break
-        for i, j in enumerate(wheels):
-            wheel_off[i] = 0 if _touch(c.getContactPoints(ugv, ter, j, -1)) else wheel_off[i] + 1
-        if max(wheel_off) * dt >= WHEEL_LOSS_S:
-            res["wheel_loss"] = True
-            break
-        body_on = body_on + 1 if _touch(c.getContactPoints(ugv, ter, -1, -1)) else 0
-        if body_on * dt >= BODY_CONTACT_S:
-            res["body_contact"] = True
-            break
-        hist.append(prog)
-        if len(hist) > win and hist[-1] - hist[-1 - win] < STALL_MIN_M:
-            res["stall"] = True
+        wheels, chassis = sim.ugv_terrain_contacts(CONTACT_M)
+        new = det.update(pose[:2], sim.ugv_rotation(), wheels, chassis, SPEED_MPS, progress_m=prog)
+        res["max_tilt_deg"] = det.max_tilt_deg
+        cause = next((k for k in ("tip", "wheel_loss", "body_contact", "stall") if k in new), None)
+        if cause is not None:
+            res[cause] = True
             break
     if not reached and not (res["tip"] or res["wheel_loss"] or res["body_contact"]):
         res["stall"] = True
     res["pass"] = reached and not (res["tip"] or res["wheel_loss"] or res["body_contact"] or res["stall"])
     res["time_s"] = t
     return res
-
-
-FAILS = ("stall", "tip", "wheel_loss", "body_contact")
 
 
 def physics(sim: Sim, patch: Patch, drives: list[tuple[float, float]] | None = None,
@@ -505,8 +493,9 @@ def summary(rows: list[dict], fams: list[str], wall_s: float) -> list[str]:
              f"{cap.climbable_slope_deg} deg (pitch and roll), step {cap.climbable_step_m} m, clearance "
              f"{cap.ground_clearance_m:.3f} m, worst of {cap.n_headings} headings, per cell on the drives' paths",
              f"physics: {SPEED_MPS} m/s, {PHYSICS_HZ} Hz, numSolverIterations {SOLVER_ITERATIONS}, every heading of "
-             "the rule's set (symmetry classes: benchmark doc); pass = reach the end without stall, tip > 40 deg, "
-             "wheel contact lost 0.25 s, body contact 0.1 s"]
+             "the rule's set (symmetry classes: benchmark doc); pass = reach the end without stall (progress < "
+             f"{STALL_MIN_M} m in {STALL_WINDOW_S} s, or 3x the nominal time), tip > {TIP_DEG:g} deg, wheel contact "
+             f"lost {WHEEL_LOSS_S} s, body contact {BODY_CONTACT_S} s (envs/physical_events.py)"]
     for tk in ("truth_map", "truth_kind", "truth_pose"):
         for pk in ("physics", "physics_no_body"):
             g = agreement(rows, tk, pk)

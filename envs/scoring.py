@@ -7,14 +7,19 @@ centred there would touch, tip, stall or climb beyond its limits at its worst he
 after being outside that kind), a *box* collision once per distinct contact (PyBullet contact points
 between the UGV and one box, rising edge).
 
+*Physical events* (``physical_events``: stall, tip, wheel loss, body contact, measured in PyBullet
+every physics step by :class:`~stereopath.envs.physical_events.PhysicalEventDetector`, entries counted
+as for collisions) reach the score through :meth:`Scorer.record_physical_events`.
+
 ``reached_goal`` says the UGV entered the goal disc; ``success`` is stricter, as in BARN, where a
-collision is a failure: the goal reached with no pit, hill or box collision on the way. A collision
-does not end the episode (its count is measured), it only makes success impossible.
+collision is a failure: the goal reached with no pit, hill or box collision and no physical event on
+the way. A collision or an event does not end the episode (its count is measured), it only makes
+success impossible.
 
 ``barn_score`` follows the BARN challenge metric (Perille et al., "Benchmarking Metric Ground
 Navigation", SSRR 2020): success * T_opt / clip(T, 2 T_opt, 8 T_opt), with T_opt the optimal route
 length on the truth divided by the UGV's maximum speed (0 for a run that reached the goal after a
-collision).
+collision or a physical event).
 """
 
 from __future__ import annotations
@@ -25,6 +30,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
+from stereopath.envs.physical_events import EVENT_KINDS, no_events
 from stereopath.envs.terrain import BOX, GROUND, HILL, PIT, Terrain
 from stereopath.planning.astar import astar_grid_kernel
 from stereopath.planning.theta_star import theta_star_kernel
@@ -63,7 +69,7 @@ def geodesic_length_m(free: np.ndarray, cell_size_m: float, start_rc: tuple[int,
 
 @dataclass
 class Score:
-    success: bool = False  # goal reached with no collision (BARN's success)
+    success: bool = False  # goal reached with no collision and no physical event (BARN's success)
     reached_goal: bool = False  # goal reached, collisions or not
     time_s: float = 0.0
     path_length_m: float = 0.0
@@ -71,13 +77,15 @@ class Score:
     optimal_length_m: float = math.nan
     barn_score: float = 0.0
     termination: str | None = None
+    #: entries per physical event kind (EVENT_KINDS: stall, tip, wheel_loss, body_contact)
+    physical_events: dict[str, int] = field(default_factory=no_events)
 
     def as_dict(self) -> dict:
         return {
             "success": bool(self.success), "reached_goal": bool(self.reached_goal), "time_s": float(self.time_s),
             "path_length_m": float(self.path_length_m), "collisions": dict(self.collisions),
             "optimal_length_m": float(self.optimal_length_m), "barn_score": float(self.barn_score),
-            "termination": self.termination,
+            "termination": self.termination, "physical_events": dict(self.physical_events),
         }
 
 
@@ -140,6 +148,19 @@ class Scorer:
             s.collisions[k] += v
         return new
 
+    def record_physical_events(self, new: dict[str, int]) -> None:
+        """Add new physical event entries (per kind of :data:`EVENT_KINDS`; other keys raise)."""
+        unknown = set(new) - set(EVENT_KINDS)
+        if unknown:
+            raise KeyError(f"unknown physical event kind(s) {sorted(unknown)}; have {list(EVENT_KINDS)}")
+        for k, v in new.items():
+            self.score.physical_events[k] += int(v)
+
+    @property
+    def physical_event(self) -> bool:
+        """Any physical event so far this episode."""
+        return any(v > 0 for v in self.score.physical_events.values())
+
     def start(self, x_m: float, y_m: float) -> None:
         self._last_xy = np.array([x_m, y_m])
 
@@ -164,10 +185,10 @@ class Scorer:
         return any(v > 0 for v in self.score.collisions.values())
 
     def finish(self, reached_goal: bool, reason: str | None) -> None:
-        """End the episode: success = ``reached_goal`` and no collision; the BARN score of it."""
+        """End the episode: success = ``reached_goal``, no collision and no physical event; its BARN score."""
         s = self.score
         s.reached_goal = bool(reached_goal)
-        s.success = s.reached_goal and not self.collided
+        s.success = s.reached_goal and not self.collided and not self.physical_event
         s.termination = reason
         success = s.success
         t_opt = s.optimal_length_m / self.max_speed_mps

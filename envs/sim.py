@@ -3,8 +3,9 @@
 :class:`Sim` owns one ``BulletClient`` (DIRECT, no GUI) at a time, a new one for every episode (see
 :meth:`Sim.reset_world`), so two envs in one process, or two episodes of one env, never share state:
 every call goes through ``self.client``, which passes its own client id. Bodies are looked up
-by name (``sim.body("ugv")``); named getters (``ugv_pose()``, ``wheel_speeds_radps()``) read the
-physics; ``render(camera)`` draws a :class:`~stereopath.envs.cameras.PinholeCamera` with TinyRenderer.
+by name (``sim.body("ugv")``); named getters (``ugv_pose()``, ``wheel_speeds_radps()``,
+``ugv_terrain_contacts()``, ``ugv_tilt_deg()``) read the physics; ``render(camera)`` draws a
+:class:`~stereopath.envs.cameras.PinholeCamera` with TinyRenderer.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ import pybullet
 from pybullet_utils import bullet_client
 
 from stereopath.envs.cameras import PinholeCamera, rotation_xyz
+from stereopath.envs.physical_events import CONTACT_M
 from stereopath.envs.terrain import BOX_RGB, GOAL_RGB, Terrain
 from stereopath.envs.textures import bake_sun_shadows
 
@@ -194,6 +196,7 @@ class Sim:
         self._marker_id: int | None = None
         self._sun: dict | None = None  # getCameraImage's light keywords; None = flat light
         self._sun_angles: tuple[float, float, float] = (90.0, 0.0, 1.0)  # (elevation, azimuth [deg], ambient)
+        self._com_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)  # the UGV base's CoM in base_link [m]
 
     def set_sun(self, elevation_deg: float | None, azimuth_deg: float = 135.0, ambient: float = 0.45) -> None:
         """The light of every later :meth:`render`: None = flat light (ambient only, no shadows, as
@@ -337,6 +340,8 @@ class Sim:
             ugv = c.loadURDF(str(urdf), basePosition=pos.tolist(), baseOrientation=c.getQuaternionFromEuler(rpy),
                              flags=pybullet.URDF_USE_INERTIA_FROM_FILE)
         self._bodies["ugv"] = ugv
+        com = c.getDynamicsInfo(ugv, -1)[3]
+        self._com_offset = (float(com[0]), float(com[1]), float(com[2]))  # the base's CoM in base_link [m]
         for j in range(c.getNumJoints(ugv)):
             info = c.getJointInfo(ugv, j)
             self._joints[info[1].decode()] = j
@@ -393,6 +398,34 @@ class Sim:
     def ugv_rotation(self) -> np.ndarray:
         _, orn = self.client.getBasePositionAndOrientation(self.body("ugv"))
         return np.array(self.client.getMatrixFromQuaternion(orn), dtype=float).reshape(3, 3)
+
+    def ugv_position_rotation(self) -> tuple[tuple[float, float, float], tuple[float, ...]]:
+        """The base_link frame's origin [m] and rotation (body to world, its 9 entries row by row): what
+        :meth:`ugv_pose` reads, as plain floats, cheap enough for every physics step."""
+        pos, orn = self.client.getBasePositionAndOrientation(self.body("ugv"))
+        r = self.client.getMatrixFromQuaternion(orn)
+        o = self._com_offset
+        link = (pos[0] - (r[0] * o[0] + r[1] * o[1] + r[2] * o[2]),
+                pos[1] - (r[3] * o[0] + r[4] * o[1] + r[5] * o[2]),
+                pos[2] - (r[6] * o[0] + r[7] * o[1] + r[8] * o[2]))
+        return link, tuple(r)
+
+    def ugv_tilt_deg(self) -> float:
+        """The angle between the UGV body's up axis and the vertical [deg]."""
+        r = self.client.getMatrixFromQuaternion(self.client.getBasePositionAndOrientation(self.body("ugv"))[1])
+        return math.degrees(math.acos(min(1.0, max(-1.0, r[8]))))
+
+    def ugv_terrain_contacts(self, max_distance_m: float = CONTACT_M) -> tuple[tuple[bool, bool], bool]:
+        """((left wheel, right wheel), chassis): whether that link of the UGV (the chassis is the base,
+        link -1) has a contact point with the terrain body at most ``max_distance_m`` apart [m]. PyBullet
+        reports points up to its contact threshold apart, so a listed point alone is not a touch. One
+        query of the last physics step's contacts (boxes are other bodies and do not count)."""
+        left, right = self._joints["left_wheel_joint"], self._joints["right_wheel_joint"]
+        on: set[int] = set()
+        for p in self.client.getContactPoints(self.body("ugv"), self.body("terrain")):
+            if p[8] <= max_distance_m:
+                on.add(p[3])
+        return (left in on, right in on), -1 in on
 
     def ugv_base_velocity(self) -> tuple[np.ndarray, np.ndarray]:
         """Linear [m/s] and angular [rad/s] velocity of the UGV base in the world frame."""

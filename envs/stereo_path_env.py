@@ -17,6 +17,7 @@ from gymnasium.envs.registration import EnvSpec
 
 from stereopath.envs.cameras import PinholeCamera, StereoRig, make_rig, nadir_camera, rotation_xyz
 from stereopath.envs.config import StereoPathConfig, config_from_kwargs
+from stereopath.envs.physical_events import PhysicalEventDetector, no_events
 from stereopath.envs.scoring import Scorer
 from stereopath.envs.sim import BASE_HEIGHT_M, Sim, body_velocity, wheel_targets
 from stereopath.envs.terrain import PIT, Terrain, generate
@@ -76,18 +77,26 @@ class StereoPathEnv(gym.Env):
     a pit (centre over a pit and the base 10 cm below its resting height on the pit's rim: the median
     ground height beside that pit region, so on relief a pit is judged against its own rim); tipped
     over (roll or pitch above 60 deg); left the arena.
-    ``info["termination"]`` names it. A pit, hill or box collision does not end the episode.
+    ``info["termination"]`` names it. A pit, hill or box collision or a physical event does not end the episode.
     Truncation: ``max_episode_steps`` (1200 = 60 s at 20 Hz) by Gymnasium's ``TimeLimit``. A ``step``
     after termination or truncation (or before the first ``reset``) raises
     ``gymnasium.error.ResetNeeded``: the env refuses a step after it terminated, and the
     :class:`EpisodeGuard` that the registration wraps around the ``TimeLimit`` one after truncation.
 
     **Score**: ``info["score"]`` at every step, cumulative: ``success`` (the goal reached with no pit,
-    hill or box collision, as BARN counts a collision as a failure), ``reached_goal`` (the goal
-    reached, collisions or not), ``time_s``, ``path_length_m``, ``collisions`` {pit, hill, box}
-    (distinct entries / contacts), ``optimal_length_m`` (shortest feasible route for the footprint on
-    the truth, to the goal disc: the any-angle route to its centre minus its radius), ``barn_score``
-    (0 unless ``success``), ``termination``.
+    hill or box collision and no physical event, as BARN counts a collision as a failure),
+    ``reached_goal`` (the goal reached, collisions and events or not), ``time_s``, ``path_length_m``,
+    ``collisions`` {pit, hill, box} (distinct entries / contacts), ``optimal_length_m`` (shortest
+    feasible route for the footprint on the truth, to the goal disc: the any-angle route to its centre
+    minus its radius), ``barn_score`` (0 unless ``success``), ``termination``, ``physical_events``
+    {stall, tip, wheel_loss, body_contact} (exactly these keys: entries, each counted once per rising
+    edge like collisions, measured in PyBullet at every physics substep by
+    :class:`~stereopath.envs.physical_events.PhysicalEventDetector`, the criteria of
+    ``benchmarks/truth_vs_physics.py``): *stall* = less than 0.10 m of progress along the heading over
+    the last 2.0 s while the commanded travel (integral of ``|v|``) over them was at least 0.2 m (never
+    when turning in place or standing); *tip* = the body's up axis more than 40 deg from vertical;
+    *wheel_loss* = a driven wheel without a terrain contact point (<= 1 mm) for 0.25 s in a row;
+    *body_contact* = the chassis touching the terrain (<= 1 mm) for 0.1 s in a row.
 
     **Determinism**: ``reset(seed=s)`` gives the same observation, info and (for the same actions)
     step stream whatever the env did before: every episode runs on a new PyBullet client
@@ -118,6 +127,11 @@ class StereoPathEnv(gym.Env):
 
     Version history:
 
+    - v0 (unreleased, same id, issue 21): physical events in every episode: ``info["score"]`` gains
+      ``physical_events`` {stall, tip, wheel_loss, body_contact} (entry counts, see Score), and
+      ``success`` (so the BARN score) now also requires no physical event; ``reached_goal``, rewards,
+      trajectories and collisions of a seed are unchanged. metrics.json and the sweep CSV carry
+      ``events_stall``, ``events_tip``, ``events_wheel_loss``, ``events_body_contact``.
     - v0 (unreleased, same id, after issue 13's terrain work): the natural family's features are config
       fields (``n_valleys``, ``n_plateaus``, ``n_mounds``, ``n_ditches``, ``n_rough_patches``,
       ``near_limit_band_deg``, ``ditch_width_m``, ``ditch_depth_m``, ``rough_step_scale``; defaults give
@@ -250,6 +264,7 @@ class StereoPathEnv(gym.Env):
         self._next_tracking_s = (1.0 / cfg.tracking_hz) if cfg.tracking_hz > 0 else math.inf
         pose = sim.ugv_pose()
         self._scorer = Scorer(terrain, cfg.ugv_max_speed_mps, UGV_FOOTPRINT_RADIUS_M)
+        self._events = PhysicalEventDetector(1.0 / cfg.physics_hz)
         self._scorer.start(pose[0], pose[1])
         # the base's resting height above the ground under it (trapped_in_pit compares with a pit's rim)
         self._rest_above_ground_m = float(pose[2] - terrain.height_at(np.array([pose[:2]]))[0])
@@ -290,11 +305,19 @@ class StereoPathEnv(gym.Env):
         left_t, right_t = wheel_targets(float(sat[0]), float(sat[1]))
         sim.set_wheel_speeds_radps(left_t, right_t)
         wl = wr = 0.0
+        v_cmd, events = float(sat[0]), self._events
+        entered = no_events()
         for _ in range(self._steps_per_control):
             sim.step()
             l_, r_ = sim.wheel_speeds_radps()
             wl += l_
             wr += r_
+            # the physical events, every physics substep (the env's scoring reads PyBullet)
+            wheels, chassis = sim.ugv_terrain_contacts()
+            position, rotation = sim.ugv_position_rotation()
+            for kind in events.update(position, rotation, wheels, chassis, v_cmd):
+                entered[kind] += 1
+        self._scorer.record_physical_events(entered)
         n = self._steps_per_control
         v, w = body_velocity(wl / n, wr / n)
         rng = self.np_random
