@@ -247,7 +247,8 @@ def csv_columns_problem(path: Path, fields: Sequence[str] | None = None) -> str 
     """Why a sweep cannot append to the CSV at ``path`` (None: it can, or it does not exist yet).
 
     Read-only, so the command line can ask before any work. A CSV that lacks only the
-    ``controller`` column can be appended to (it is migrated, filled with the default controller).
+    ``controller`` column can be appended to (it is migrated, filled with the default controller). One
+    without the ``events_*`` columns is refused: its ``success`` predates the physical events.
     """
     path = Path(path)
     fields = tuple(csv_fields() if fields is None else fields)
@@ -266,6 +267,11 @@ def csv_columns_problem(path: Path, fields: Sequence[str] | None = None) -> str 
         return (f"{path} was written by an older StereoPath whose 'success' ignored collisions "
                 "(it has no 'reached_goal' column); its rows cannot be resumed or mixed with new ones: "
                 "use another --out directory (or move the old CSV away)")
+    if "events_stall" in fields and "events_stall" not in header:
+        return (f"{path} was written by an older StereoPath without the physical event columns (events_stall, "
+                "events_tip, events_wheel_loss, events_body_contact), whose 'success' did not require the absence "
+                "of physical events; its rows cannot be resumed or mixed with new ones: use another --out "
+                "directory (or move the old CSV away); `stereopath report` still reads it")
     return (f"{path} has the columns {header}, not this version's {list(fields)}; "
             "use another --out directory (or move the old CSV away)")
 

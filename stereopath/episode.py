@@ -26,18 +26,23 @@ from stereopath.control.registry import DEFAULT_CONTROLLER
 from stereopath.envs.cameras import PinholeCamera
 from stereopath.envs.difficulty import DIFFICULTY_FIELDS, measure_terrain
 from stereopath.envs.ladder import LADDER_VERSION
+from stereopath.envs.physical_events import EVENT_KINDS
 
 MAP_CHOICES = ("stereo", "image")
 
 #: the columns of metrics.json / a sweep's episodes.csv, in order. ``success`` = goal reached with no
-#: pit, hill or box collision (BARN); ``reached_goal`` = goal reached, collisions or not.
+#: pit, hill or box collision and no physical event (BARN); ``reached_goal`` = goal reached, collisions or
+#: not. ``events_*`` (:data:`EVENT_FIELDS`): the physical events' entries (stall, tip, wheel loss, body contact).
 #: ``ladder_version``: the version of the ladder's level definitions (:mod:`stereopath.envs.ladder`;
 #: 0 = no ladder yet). The scene's measured difficulty (:data:`DIFFICULTY_FIELDS`, from the truth by
 #: :mod:`stereopath.envs.difficulty`) follows the obstacle counts. ``vehicle_map``: how the plan used
 #: perception's vehicle (C-space) grid (``AgentStatus.vehicle_map``: "margin M m" or "off").
+#: the physical events' entry counts (``score["physical_events"]``, ``physical_events.EVENT_KINDS``)
+EVENT_FIELDS = tuple(f"events_{k}" for k in EVENT_KINDS)
 METRIC_FIELDS = (
     "seed", "planner", "map", "difficulty", "ladder_version", "success", "reached_goal", "reason", "time_s",
     "path_length_m", "optimal_length_m", "barn_score", "collisions_pit", "collisions_hill", "collisions_box",
+    "events_stall", "events_tip", "events_wheel_loss", "events_body_contact",
     "perception_s", "planning_s", "smoothing_s", "vehicle_map", "tracking_rmse_m", "tracking_max_m",
     "localization_rmse_m", "heading_rmse_deg", "obstacles_requested", "obstacles_placed", *DIFFICULTY_FIELDS,
     "steps", "wall_s",
@@ -177,6 +182,7 @@ def _metrics(seed: int, planner: str, map_kind: str, difficulty: str, score: dic
         dyaw = np.angle(np.exp(1j * (np.array(rec.est_yaw) - np.array(rec.true_yaw))))
         heading = math.degrees(_rmse(dyaw))
     col = score["collisions"]
+    ev = score["physical_events"]
     return {
         "seed": int(seed), "planner": planner, "map": map_kind, "difficulty": difficulty,
         "success": bool(score["success"]), "reached_goal": bool(score["reached_goal"]),
@@ -185,6 +191,8 @@ def _metrics(seed: int, planner: str, map_kind: str, difficulty: str, score: dic
         "optimal_length_m": float(score["optimal_length_m"]), "barn_score": float(score["barn_score"]),
         "collisions": {"pit": int(col["pit"]), "hill": int(col["hill"]), "box": int(col["box"])},
         "collisions_pit": int(col["pit"]), "collisions_hill": int(col["hill"]), "collisions_box": int(col["box"]),
+        "physical_events": {k: int(ev[k]) for k in EVENT_KINDS},
+        **{f"events_{k}": int(ev[k]) for k in EVENT_KINDS},
         "perception_s": status.perception_s, "planning_s": status.planning_s, "smoothing_s": status.smoothing_s,
         "vehicle_map": status.vehicle_map,
         "tracking_rmse_m": tracking, "tracking_max_m": tracking_max, "localization_rmse_m": loc,

@@ -263,7 +263,8 @@ def run(args: argparse.Namespace) -> int:
     sys.stderr.write("\n")
     paths = episode.write_outputs(metrics, rec, out, video=args.video)
     keys = ("success", "reached_goal", "reason", "time_s", "path_length_m", "optimal_length_m", "barn_score",
-            "collisions", "perception_s", "planning_s", "tracking_rmse_m", "localization_rmse_m", "wall_s")
+            "collisions", "physical_events", "perception_s", "planning_s", "tracking_rmse_m", "localization_rmse_m",
+            "wall_s")
     for k in keys:
         v = metrics[k]
         print(f"{k:22s} {v:.4f}" if isinstance(v, float) else f"{k:22s} {v}")

@@ -9,10 +9,15 @@ Statistics, per (difficulty, settings, planner, map) group, each with a 95% inte
   resamples from a fixed seed (so the same rows give the same summary). With one value, or all
   values equal, the interval is that value (there is nothing to resample).
 
-Success is the env's: the goal reached with no pit, hill or box collision (``reached_goal`` in the CSV
-also counts collided runs). Denominators: the success rate counts every episode, a failed (error) row as a failure; the
-collision rates, compute times and BARN score count the episodes that ran (no error); time to goal
-and path length over optimal count the successful episodes.
+Success is the env's: the goal reached with no pit, hill or box collision and no physical event
+(``reached_goal`` in the CSV also counts collided runs). Denominators: the success rate counts every
+episode, a failed (error) row as a failure; the collision rates, compute times and BARN score count
+the episodes that ran (no error); time to goal and path length over optimal count the successful episodes.
+
+Truth-physics agreement (every summary): over the episodes that ran, how many the truth's kind map
+counts a pit or hill entry in (``collisions_pit + collisions_hill >= 1``) while PyBullet records no
+physical event (``events_*`` all 0), the reverse, both, and neither; rows without the ``events_*``
+columns (older CSVs, or episode functions that do not report them) are counted as not recorded.
 """
 
 from __future__ import annotations
@@ -29,6 +34,7 @@ from scipy import stats
 
 from stereopath.bench import CSV_NAME, Job, read_rows, save_scene, scene_file, settings_slug
 from stereopath.envs.difficulty import DIFFICULTY_FIELDS
+from stereopath.envs.physical_events import EVENT_KINDS
 
 LEVEL = 0.95  # confidence level of every interval
 N_BOOTSTRAP = 2000
@@ -48,6 +54,8 @@ _FLOATS = ("time_s", "path_length_m", "optimal_length_m", "barn_score", "percept
            "smoothing_s", "tracking_rmse_m", "tracking_max_m", "localization_rmse_m", "heading_rmse_deg",
            "wall_s", "job_wall_s", *DIFFICULTY_FIELDS)
 _INTS = ("seed", "collisions_pit", "collisions_hill", "collisions_box", "steps", "ladder_version")
+#: the physical events' columns (None in a typed row when the CSV has no value: not recorded)
+EVENT_FIELDS = tuple(f"events_{k}" for k in EVENT_KINDS)
 
 
 # --- statistics -------------------------------------------------------------------------------------
@@ -106,6 +114,8 @@ def typed_row(row: dict[str, str]) -> dict[str, Any]:
         out[f] = _num(row.get(f), float)
     for f in _INTS:
         out[f] = _num(row.get(f), int)
+    for f in EVENT_FIELDS:
+        out[f] = _num(row[f], int) if row.get(f) not in (None, "") else None
     out["success"] = str(row.get("success", "")).strip() == "True"
     out["error"] = row.get("error") or ""
     out["settings"] = row.get("settings") or "{}"
@@ -187,7 +197,8 @@ def summary_markdown(rows: Sequence[dict[str, Any]], spec: dict[str, Any] | None
         "",
         "Each cell: estimate [95% interval]. Rates: Wilson score interval. Means: percentile bootstrap of "
         f"the mean ({N_BOOTSTRAP} resamples, seed {BOOTSTRAP_SEED}). Success = the goal reached with no pit, hill "
-        "or box collision (BARN's rule; the CSV's `reached_goal` also counts collided runs, and their reason "
+        "or box collision and no physical event (stall, tip, wheel loss, body contact in PyBullet; BARN's rule; "
+        "the CSV's `reached_goal` also counts collided runs, and their reason "
         "stays `goal_reached`). Success counts every episode (an error "
         "row is a failure); collision rates (fraction of episodes with >= 1 contact), compute times and BARN "
         "score count the episodes that ran; time to goal and length / optimal count the successful ones. "
@@ -218,6 +229,7 @@ def summary_markdown(rows: Sequence[dict[str, Any]], spec: dict[str, Any] | None
             text = ", ".join(f"{c} {n}" for c, n in sorted(counts.items(), key=lambda kv: (-kv[1], kv[0])))
             lines.append(f"| {key[2]} | {key[3]} | {text} |")
         lines.append("")
+    lines += agreement_markdown(rows)
     if len(ladder_order(rows, spec)) >= 2:
         lines += ladder_markdown(rows, spec)
     if spec and spec.get("curves"):
@@ -233,6 +245,45 @@ def summary_markdown(rows: Sequence[dict[str, Any]], spec: dict[str, Any] | None
             lines.append(f"| ... | {len(errors) - 20} more | | | |")
         lines.append("")
     return "\n".join(lines)
+
+
+def truth_physics_agreement(rows: Sequence[dict[str, Any]]) -> dict[str, int]:
+    """Episode counts of the truth against physics over the rows that ran (typed rows): ``truth_only``
+    (a pit/hill entry, no physical event), ``physics_only`` (an event, no pit/hill entry), ``both``,
+    ``neither``, their total ``n``, ``not_recorded`` (ran, but without the events columns) and, per
+    event kind, the episodes with at least one entry (``stall``, ...)."""
+    ran = [r for r in rows if not r["error"]]
+    rec = [r for r in ran if all(r.get(f) is not None for f in EVENT_FIELDS)]
+    out = {"n": len(rec), "not_recorded": len(ran) - len(rec), "truth_only": 0, "physics_only": 0, "both": 0,
+           "neither": 0}
+    for r in rec:
+        truth = r["collisions_pit"] + r["collisions_hill"] >= 1
+        phys = any(r[f] >= 1 for f in EVENT_FIELDS)
+        key = "both" if truth and phys else "truth_only" if truth else "physics_only" if phys else "neither"
+        out[key] += 1
+    for k, f in zip(EVENT_KINDS, EVENT_FIELDS, strict=True):
+        out[k] = sum(r[f] >= 1 for r in rec)
+    return out
+
+
+def agreement_markdown(rows: Sequence[dict[str, Any]]) -> list[str]:
+    """The truth-physics agreement section of summary.md: all episodes, then per group."""
+    lines = ["## Truth vs physics, episode by episode", "",
+             "Episodes that ran: the truth counts a pit or hill entry (the centre entered a cell of that kind) "
+             "and PyBullet records no physical event, the reverse, both, neither. Physical events (the env's "
+             "`envs/physical_events.py`, every physics step): stall, tip, wheel loss, body contact; the last "
+             "columns count the episodes with at least one entry of each. Box contacts are not in either side.",
+             "", "| difficulty | settings | planner | map | n | truth only | physics only | both | neither "
+             "| stall | tip | wheel loss | body contact | not recorded |", "|" + "---|" * 14]
+
+    def row(label: str, g: dict[str, int]) -> str:
+        return (f"| {label} | {g['n']} | {g['truth_only']} | {g['physics_only']} | {g['both']} | {g['neither']} | "
+                f"{g['stall']} | {g['tip']} | {g['wheel_loss']} | {g['body_contact']} | {g['not_recorded']} |")
+
+    for key, rs in groups(rows).items():
+        lines.append(row(f"{key[0]} | {settings_label(key[1])} | {key[2]} | {key[3]}", truth_physics_agreement(rs)))
+    lines += [row("**all** | | |", truth_physics_agreement(rows)), ""]
+    return lines
 
 
 def robustness_markdown(rows: Sequence[dict[str, Any]], spec: dict[str, Any]) -> list[str]:
