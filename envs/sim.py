@@ -197,6 +197,7 @@ class Sim:
         self._sun: dict | None = None  # getCameraImage's light keywords; None = flat light
         self._sun_angles: tuple[float, float, float] = (90.0, 0.0, 1.0)  # (elevation, azimuth [deg], ambient)
         self._com_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)  # the UGV base's CoM in base_link [m]
+        self._bind_queries()
 
     def set_sun(self, elevation_deg: float | None, azimuth_deg: float = 135.0, ambient: float = 0.45) -> None:
         """The light of every later :meth:`render`: None = flat light (ambient only, no shadows, as
@@ -239,12 +240,20 @@ class Sim:
             self.client = _connect()
         self._built = True
         c = self.client
+        self._bind_queries()
         c.resetSimulation()
         c.setGravity(0, 0, -9.81)
         c.setTimeStep(1.0 / self.physics_hz)
         c.setPhysicsEngineParameter(numSolverIterations=self.solver_iterations, deterministicOverlappingPairs=1)
         self._bodies.clear()
         self._joints.clear()
+
+    def _bind_queries(self) -> None:
+        """The per-physics-step queries bound to the current client once (each ``self.client.<name>``
+        builds a new partial: a few microseconds, at every one of 240 steps a second)."""
+        c = self.client
+        self._queries = (c.getContactPoints, c.getBasePositionAndOrientation, c.getMatrixFromQuaternion,
+                         c.getJointStates)
 
     def body(self, name: str) -> int:
         try:
@@ -402,8 +411,9 @@ class Sim:
     def ugv_position_rotation(self) -> tuple[tuple[float, float, float], tuple[float, ...]]:
         """The base_link frame's origin [m] and rotation (body to world, its 9 entries row by row): what
         :meth:`ugv_pose` reads, as plain floats, cheap enough for every physics step."""
-        pos, orn = self.client.getBasePositionAndOrientation(self.body("ugv"))
-        r = self.client.getMatrixFromQuaternion(orn)
+        q = self._queries
+        pos, orn = q[1](self.body("ugv"))
+        r = q[2](orn)
         o = self._com_offset
         link = (pos[0] - (r[0] * o[0] + r[1] * o[1] + r[2] * o[2]),
                 pos[1] - (r[3] * o[0] + r[4] * o[1] + r[5] * o[2]),
@@ -422,7 +432,7 @@ class Sim:
         query of the last physics step's contacts (boxes are other bodies and do not count)."""
         left, right = self._joints["left_wheel_joint"], self._joints["right_wheel_joint"]
         on: set[int] = set()
-        for p in self.client.getContactPoints(self.body("ugv"), self.body("terrain")):
+        for p in self._queries[0](self.body("ugv"), self.body("terrain")):
             if p[8] <= max_distance_m:
                 on.add(p[3])
         return (left in on, right in on), -1 in on
@@ -433,10 +443,9 @@ class Sim:
         return np.asarray(lin, dtype=float), np.asarray(ang, dtype=float)
 
     def wheel_speeds_radps(self) -> tuple[float, float]:
-        ugv = self.body("ugv")
-        left = self.client.getJointState(ugv, self._joints["left_wheel_joint"])[1]
-        right = self.client.getJointState(ugv, self._joints["right_wheel_joint"])[1]
-        return float(left), float(right)
+        left, right = self._queries[3](self.body("ugv"), (self._joints["left_wheel_joint"],
+                                                          self._joints["right_wheel_joint"]))
+        return float(left[1]), float(right[1])
 
     def set_wheel_speeds_radps(self, left: float, right: float) -> None:
         ugv = self.body("ugv")
