@@ -4,8 +4,8 @@
 :meth:`Sim.reset_world`), so two envs in one process, or two episodes of one env, never share state:
 every call goes through ``self.client``, which passes its own client id. Bodies are looked up
 by name (``sim.body("ugv")``); named getters (``ugv_pose()``, ``wheel_speeds_radps()``,
-``ugv_terrain_contacts()``, ``ugv_tilt_deg()``) read the physics; ``render(camera)`` draws a
-:class:`~stereopath.envs.cameras.PinholeCamera` with TinyRenderer.
+``ugv_position_rotation()``, ``ugv_terrain_contacts()``, ``ugv_tilt_deg()``) read the physics;
+``render(camera)`` draws a :class:`~stereopath.envs.cameras.PinholeCamera` with TinyRenderer.
 """
 
 from __future__ import annotations

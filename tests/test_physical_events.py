@@ -163,6 +163,7 @@ def test_driving_into_a_tall_block_stalls_once_and_turning_in_place_adds_no_stal
     assert tuple(ev) == EVENT_KINDS
     assert ev["stall"] == 1  # stuck for ~2.5 s: one entry
     assert abs(env.unwrapped.sim.ugv_pose()[0]) > 0.6 + 0.15  # it is outside the block
+    assert ev["tip"] == 0 and env.unwrapped.sim.ugv_tilt_deg() < pe.TIP_DEG  # upright against it
     for _ in range(60):  # 3 s turning in place: commanded no forward travel, no new stall
         _, _, term, trunc, info = env.step(np.array([0.0, 1.0]))
     assert info["score"]["physical_events"]["stall"] == 1
