@@ -272,7 +272,8 @@ def agreement_markdown(rows: Sequence[dict[str, Any]]) -> list[str]:
              "Episodes that ran: the truth counts a pit or hill entry (the centre entered a cell of that kind) "
              "and PyBullet records no physical event, the reverse, both, neither. Physical events (the env's "
              "`envs/physical_events.py`, every physics step): stall, tip, wheel loss, body contact; the last "
-             "columns count the episodes with at least one entry of each. Box contacts are not in either side.",
+             "columns count the episodes with at least one entry of each. The truth side is pit and hill entries only "
+             "(a box contact is not on it; a stall against a box is on the physics side).",
              "", "| difficulty | settings | planner | map | n | truth only | physics only | both | neither "
              "| stall | tip | wheel loss | body contact | not recorded |", "|" + "---|" * 14]
 
