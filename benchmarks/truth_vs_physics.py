@@ -37,7 +37,9 @@ the main ground by obstacle cells is labelled hill/pit too): that labelling depe
 and on a patch a line of rule cells across it cuts it in two, so it is reported (``truth_kind``) but not
 compared.
 
-A drive **passes** when the UGV reaches the end and none of these happens (checked every physics step):
+A drive **passes** when the UGV reaches the end and none of these happens (checked every physics step by
+the env's own detector, :class:`~stereopath.envs.physical_events.PhysicalEventDetector`, fed the progress
+along the line; the 3x-nominal-time rule is this benchmark's):
 - *stall*: less than 0.10 m of progress in any 2.0 s window, or 3x the nominal time used;
 - *tip*: the body's up axis more than 40 deg from vertical;
 - *wheel contact lost*: a driven wheel without a contact point on the terrain for 0.25 s in a row;
