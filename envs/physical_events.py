@@ -53,6 +53,17 @@ def no_events() -> dict[str, int]:
     return dict.fromkeys(EVENT_KINDS, 0)
 
 
+def _steps_for(duration_s: float, dt_s: float) -> int:
+    """The least number of steps n >= 1 with ``n * dt_s >= duration_s`` (in floating point, as a running
+    count times the step compares)."""
+    n = max(1, math.ceil(duration_s / dt_s))
+    while n > 1 and (n - 1) * dt_s >= duration_s:
+        n -= 1
+    while n * dt_s < duration_s:
+        n += 1
+    return n
+
+
 class PhysicalEventDetector:
     """Fed once per physics step; counts the entries of each event kind (:data:`EVENT_KINDS`).
 
@@ -77,6 +88,10 @@ class PhysicalEventDetector:
         self._last_xy: tuple[float, float] | None = None
         self._wheel_off: list[int] = []
         self._body_on = 0
+        self._any_active = False
+        # the duration criteria in steps: the least n with n * dt >= the duration
+        self._wheel_loss_steps = _steps_for(WHEEL_LOSS_S, self.dt_s)
+        self._body_contact_steps = _steps_for(BODY_CONTACT_S, self.dt_s)
 
     def update(self, position_m: Sequence[float], rotation: Sequence[float] | np.ndarray,
                wheel_contacts: Sequence[bool], chassis_contact: bool, v_cmd_mps: float,
@@ -89,49 +104,58 @@ class PhysicalEventDetector:
         commanded linear speed [m/s] during the step; ``progress_m``: the caller's own path coordinate
         [m] for the stall (None: the body's signed travel along its heading, see the module doc).
         """
-        dt = self.dt_s
-        r = rotation.ravel().tolist() if isinstance(rotation, np.ndarray) else list(rotation)
+        r = rotation.ravel().tolist() if isinstance(rotation, np.ndarray) else rotation
         if len(r) != 9:
             raise ValueError("rotation must be 3x3 (or its 9 entries row by row)")
-        x, y = float(position_m[0]), float(position_m[1])
         v = float(v_cmd_mps)
         self.steps += 1
         # tilt: the angle between the body's z axis (third column) and the world's z
-        self.tilt_deg = math.degrees(math.acos(min(1.0, max(-1.0, r[8]))))
-        self.max_tilt_deg = max(self.max_tilt_deg, self.tilt_deg)
-        tip = self.tilt_deg > TIP_DEG
+        up = r[8]
+        tilt = math.degrees(math.acos(up if -1.0 <= up <= 1.0 else math.copysign(1.0, up)))
+        self.tilt_deg = tilt
+        if tilt > self.max_tilt_deg:
+            self.max_tilt_deg = tilt
+        tip = tilt > TIP_DEG
         # wheels: consecutive steps without terrain contact, per wheel
-        if len(self._wheel_off) != len(wheel_contacts):
-            self._wheel_off = [0] * len(wheel_contacts)
+        off = self._wheel_off
+        if len(off) != len(wheel_contacts):
+            off[:] = [0] * len(wheel_contacts)
         for i, on in enumerate(wheel_contacts):
-            self._wheel_off[i] = 0 if on else self._wheel_off[i] + 1
-        wheel_loss = bool(self._wheel_off) and max(self._wheel_off) * dt >= WHEEL_LOSS_S
+            off[i] = 0 if on else off[i] + 1
+        wheel_loss = bool(off) and max(off) >= self._wheel_loss_steps
         self._body_on = self._body_on + 1 if chassis_contact else 0
-        body = self._body_on * dt >= BODY_CONTACT_S
+        body = self._body_on >= self._body_contact_steps
         # stall: progress and commanded travel over the last window
         if progress_m is None:
-            if self._last_xy is not None and v != 0.0:
+            x, y = position_m[0], position_m[1]
+            last = self._last_xy
+            if last is not None and v != 0.0:
                 hx, hy = r[0], r[3]  # the body's x axis (heading) in the world's xy
                 norm = math.hypot(hx, hy)
                 if norm > 1e-9:
-                    step = ((x - self._last_xy[0]) * hx + (y - self._last_xy[1]) * hy) / norm
+                    step = ((x - last[0]) * hx + (y - last[1]) * hy) / norm
                     self._progress_m += step if v > 0 else -step
             self._last_xy = (x, y)
             prog = self._progress_m
         else:
             prog = float(progress_m)
-        self._commanded_m += abs(v) * dt
-        self._hist.append((prog, self._commanded_m))
+        self._commanded_m += abs(v) * self.dt_s
+        hist = self._hist
+        hist.append((prog, self._commanded_m))
         stall = False
-        if len(self._hist) > self._window:
-            p0, c0 = self._hist[0]
+        if len(hist) > self._window:
+            p0, c0 = hist[0]
             stall = prog - p0 < STALL_MIN_M and self._commanded_m - c0 >= STALL_COMMANDED_M - 1e-9
+        if not (stall or tip or wheel_loss or body or self._any_active):
+            return ()
         new = []
+        active = self.active
         for kind, now in (("stall", stall), ("tip", tip), ("wheel_loss", wheel_loss), ("body_contact", body)):
-            if now and not self.active[kind]:
+            if now and not active[kind]:
                 self.counts[kind] += 1
                 new.append(kind)
-            self.active[kind] = now
+            active[kind] = now
+        self._any_active = stall or tip or wheel_loss or body
         return tuple(new)
 
     @property

@@ -253,7 +253,7 @@ class Sim:
         builds a new partial: a few microseconds, at every one of 240 steps a second)."""
         c = self.client
         self._queries = (c.getContactPoints, c.getBasePositionAndOrientation, c.getMatrixFromQuaternion,
-                         c.getJointStates)
+                         c.getJointStates, c.stepSimulation)
 
     def body(self, name: str) -> int:
         try:
@@ -430,12 +430,8 @@ class Sim:
         link -1) has a contact point with the terrain body at most ``max_distance_m`` apart [m]. PyBullet
         reports points up to its contact threshold apart, so a listed point alone is not a touch. One
         query of the last physics step's contacts (boxes are other bodies and do not count)."""
-        left, right = self._joints["left_wheel_joint"], self._joints["right_wheel_joint"]
-        on: set[int] = set()
-        for p in self._queries[0](self.body("ugv"), self.body("terrain")):
-            if p[8] <= max_distance_m:
-                on.add(p[3])
-        return (left in on, right in on), -1 in on
+        on = {p[3] for p in self._queries[0](self._bodies["ugv"], self._bodies["terrain"]) if p[8] <= max_distance_m}
+        return (self._joints["left_wheel_joint"] in on, self._joints["right_wheel_joint"] in on), -1 in on
 
     def ugv_base_velocity(self) -> tuple[np.ndarray, np.ndarray]:
         """Linear [m/s] and angular [rad/s] velocity of the UGV base in the world frame."""
@@ -454,8 +450,9 @@ class Sim:
                                               targetVelocity=target, force=WHEEL_MAX_TORQUE_NM)
 
     def step(self, n: int = 1) -> None:
+        step = self._queries[4]
         for _ in range(n):
-            self.client.stepSimulation()
+            step()
 
     def touching(self, a: str, b: str) -> bool:
         return len(self.client.getContactPoints(self.body(a), self.body(b))) > 0
