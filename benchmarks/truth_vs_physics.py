@@ -29,13 +29,14 @@ steps 2.1-5.1 cm around the measured 3.1 cm (down) and 4.1 cm (up) switches; ram
 ~11.5 deg approach angle; ditches and ridges within 1 cm of the 4 cm clearance); ``blobs``, ``natural``,
 ``dem`` (windows of the env's generated scenes of that family, every second one centred on a cell whose
 slope lies within 2 deg of the envelope: 18.8-33.9 deg); ``heightmap`` (windows of dem-family scenes
-generated at a cell drawn from 0.10-0.25 m, as a user's coarse heightmap: the truth refines them, PyBullet
-loads them as they are); ``--heightmap FILE --heightmap-cell-m M`` and ``--dem FILE`` add windows of any
-terrain (``file``). A patch is a **boundary** patch when its parameter lies in those bands (windows: the
-centred ones); ``--windows`` windows per scene family.
+generated at a cell drawn from 0.10-0.25 m, as a user's coarse heightmap, refined as the env refines one);
+``--heightmap FILE --heightmap-cell-m M`` and ``--dem FILE`` add windows of any terrain (``file``). A
+patch is a **boundary** patch when its parameter lies in those bands (windows: the centred ones);
+``--windows`` windows per scene family.
 
-A drive **fails** when one of the env's physical events happens (``envs.physical_events``, checked every
-physics step): *stall* (less than 0.10 m of progress in a 2.0 s window while driven, or 3x the nominal
+A drive **fails** when one of the env's physical events happens (the env's own detector,
+:class:`~stereopath.envs.physical_events.PhysicalEventDetector`, fed every physics step):
+*stall* (less than 0.10 m of progress in a 2.0 s window while driven, or 3x the nominal
 time used), *tip* (up axis more than 40 deg from vertical), *wheel contact lost* (a driven wheel without
 a terrain contact for 0.25 s), *body contact* (the chassis touching the terrain for 0.1 s); the place of a
 failure is the centre where the event's condition began.
@@ -61,6 +62,15 @@ import cv2
 import numpy as np
 
 from stereopath.envs.config import StereoPathConfig
+from stereopath.envs.physical_events import (
+    BODY_CONTACT_S,
+    CONTACT_M,
+    EVENT_KINDS,
+    STALL_WINDOW_S,
+    TIP_DEG,
+    WHEEL_LOSS_S,
+    PhysicalEventDetector,
+)
 from stereopath.envs.sim import SOLVER_ITERATIONS, Sim, wheel_targets
 from stereopath.envs.terrain import Terrain, generate, vehicle_capability
 from stereopath.envs.truth import vehicle_truth
@@ -70,6 +80,7 @@ from stereopath.vehicle import (
     VehicleCapability,
     approach_angle_deg,
     heading_index,
+    resample_to_rule_cell,
     traversable_by_heading,
 )
 
@@ -79,11 +90,6 @@ SIDE_M = 3.5  # patch side [m]
 DRIVE_M = 2.4  # drive length through the centre [m]
 SPEED_MPS = 0.3
 PHYSICS_HZ = CFG.physics_hz
-STALL_WINDOW_S, STALL_MIN_M = 2.0, 0.10
-TIP_DEG = 40.0
-WHEEL_LOSS_S = 0.25
-BODY_CONTACT_S = 0.1
-CONTACT_M = 0.001  # a contact point closer than this counts as touching
 CLAIM_RADIUS_M = 0.3  # a physical failure agrees with the rule's when it lies this close to a failing cell
 LANE_MAX_M = 0.5  # random lanes are drawn in +- this [m]
 EDGE_KEEP_M = 0.35  # drive ends keep this far from the patch edge (footprint radius 0.29 m + margin)
@@ -288,12 +294,15 @@ HEIGHTMAP_CELLS_M = (0.10, 0.125, 0.15, 0.20, 0.25)
 
 def heightmap(rng: np.random.Generator, n: int) -> list[Patch]:
     """Windows of dem scenes generated at a coarse cell drawn from :data:`HEIGHTMAP_CELLS_M` (a user's
-    heightmap at 0.10-0.25 m: the truth refines it, PyBullet loads it as it is), 4 a scene."""
+    heightmap at 0.10-0.25 m), refined as the env refines a user's coarse heightmap (``envs.terrain.
+    from_heightmap``: bilinear to at most 0.0625 m, truth and PyBullet on the refined grid), 4 a scene."""
     out: list[Patch] = []
     while len(out) < n:
         cell = float(HEIGHTMAP_CELLS_M[int(rng.integers(len(HEIGHTMAP_CELLS_M)))])
         t = generate(_dem_cfg(terrain_cell_m=cell), rng, 0.29)
-        out += windows_of(t.heights_m, cell, "heightmap", rng, min(4, n - len(out)))
+        for p in windows_of(t.heights_m, cell, "heightmap", rng, min(4, n - len(out))):
+            p.heights_m, p.cell_m, _ = resample_to_rule_cell(p.heights_m, cell)  # as the env loads a user map
+            out.append(p)
     return out
 
 
@@ -356,12 +365,15 @@ def to_cells(patch: Patch, xy: np.ndarray) -> np.ndarray:
 
 
 def rule_on_drive(patch: Patch, heading_deg: float, lane_m: float, cap: VehicleCapability,
-                  ok16: np.ndarray | None = None) -> dict:
-    """The rule at the drive's own heading on its cells: pass?, the failing cells' places and reasons; and
-    the env's truth (nearest of its 16 headings, ``ok16`` from :func:`vehicle_truth`) on the same cells."""
+                  ok16: np.ndarray | None = None, trace: np.ndarray | None = None) -> dict:
+    """The rule at the drive's own heading on its cells (the line's and the driven trace's: a UGV that
+    slid off its line is judged where it went): pass?, the failing cells' places and reasons; and the
+    env's truth (nearest of its 16 headings, ``ok16`` from :func:`vehicle_truth`) on the same cells."""
     ok_bits, reasons = traversable_by_heading(patch.heights_m, patch.cell_m, cap,
                                               headings_rad=[math.radians(heading_deg)])
     pts = path_points(heading_deg, lane_m, patch.cell_m)
+    if trace is not None and len(trace):
+        pts = np.concatenate([pts, np.asarray(trace, float)])
     rc = np.unique(to_cells(patch, pts), axis=0)
     bad = (ok_bits[rc[:, 0], rc[:, 1]] & 1) == 0
     n = patch.heights_m.shape[0]
@@ -381,17 +393,22 @@ def _terrain_of(h: np.ndarray, cell_m: float = CELL_M) -> Terrain:
                    (0.0, 0.0), 0.0, (side, side), 0.01, np.full((4, 4, 3), 128, np.uint8))
 
 
-def _touch(points: tuple) -> bool:
-    """PyBullet reports points up to its contact threshold apart: a touch is a distance <= 1 mm."""
-    return any(p[8] <= CONTACT_M for p in points)
-
-
-FAILS = ("stall", "tip", "wheel_loss", "body_contact")
+FAILS = EVENT_KINDS
+#: steps back from an event's firing to where its condition began (the place a failure is judged at)
+ONSET_STEPS = {"tip": 0, "wheel_loss": round(WHEEL_LOSS_S * PHYSICS_HZ),
+               "body_contact": round(BODY_CONTACT_S * PHYSICS_HZ), "stall": round(STALL_WINDOW_S * PHYSICS_HZ)}
+TRACE_EVERY = 8  # the driven trace keeps every 8th physics step (~1 cm at 0.3 m/s)
 
 
 def drive(sim: Sim, terrain: Terrain, heading_deg: float, lane_m: float = 0.0) -> dict:
-    """Drive the UGV along one line through ``terrain``'s centre; the measured verdict, its causes and the
-    centre's place where the failing condition began (``fail_xy``, None when it passed)."""
+    """Drive the UGV along one line through ``terrain``'s centre; the measured verdict, its cause, the
+    centre's place where the failing condition began (``fail_xy``, None when it passed) and the driven
+    trace (``trace``, (k, 2) [m]).
+
+    The env's detector (:class:`~stereopath.envs.physical_events.PhysicalEventDetector`) is fed every
+    physics step with the progress along the line as its stall coordinate; the drive stops at its first
+    event (the cause: the first of tip, wheel loss, body contact, stall entered at that step). Not reaching
+    the end within 3x the nominal time is a stall too (this benchmark's own rule)."""
     start, end, d = drive_line(heading_deg, lane_m)
     nrm = np.array([-d[1], d[0]])
     yaw0 = math.radians(heading_deg)
@@ -399,19 +416,13 @@ def drive(sim: Sim, terrain: Terrain, heading_deg: float, lane_m: float = 0.0) -
     sim.load_terrain(terrain)
     sim.load_ugv((float(start[0]), float(start[1])), yaw0, 0.0, 0, terrain=terrain)
     sim.settle_ugv()
-    c, ugv, ter = sim.client, sim.body("ugv"), sim.body("terrain")
-    wheels = [sim._joints["left_wheel_joint"], sim._joints["right_wheel_joint"]]
     dt = 1.0 / PHYSICS_HZ
     nominal_s = DRIVE_M / SPEED_MPS
-    hist: list[float] = []
-    xys: list[np.ndarray] = []
-    wheel_off = [0, 0]
-    body_on = 0
-    res = {"stall": False, "tip": False, "wheel_loss": False, "body_contact": False, "max_tilt_deg": 0.0,
-           "fail_xy": None}
+    det = PhysicalEventDetector(dt)
+    res: dict = {k: False for k in FAILS} | {"max_tilt_deg": 0.0, "fail_xy": None}
+    xys: list[np.ndarray] = [sim.ugv_pose()[:2].copy()]
     t = 0.0
     reached = False
-    win = int(STALL_WINDOW_S * PHYSICS_HZ)
     while t < 3.0 * nominal_s:
         pose = sim.ugv_pose()
         rel = pose[:2] - start
@@ -424,30 +435,20 @@ def drive(sim: Sim, terrain: Terrain, heading_deg: float, lane_m: float = 0.0) -
         sim.set_wheel_speeds_radps(*wheel_targets(SPEED_MPS, omega))
         sim.step()
         t += dt
-        xys.append(sim.ugv_pose()[:2].copy())
-        rot = sim.ugv_rotation()
-        tilt = math.degrees(math.acos(float(np.clip(rot[2, 2], -1.0, 1.0))))
-        res["max_tilt_deg"] = max(res["max_tilt_deg"], tilt)
-        if tilt > TIP_DEG:
-            res["tip"], res["fail_xy"] = True, xys[-1]
+        wheels, chassis = sim.ugv_terrain_contacts(CONTACT_M)
+        new = det.update(pose[:2], sim.ugv_rotation(), wheels, chassis, SPEED_MPS, progress_m=prog)
+        xys.append(pose[:2].copy())
+        res["max_tilt_deg"] = det.max_tilt_deg
+        cause = next((k for k in ("tip", "wheel_loss", "body_contact", "stall") if k in new), None)
+        if cause is not None:
+            res[cause] = True
+            res["fail_xy"] = xys[max(0, len(xys) - 1 - ONSET_STEPS[cause])]
             break
-        for i, j in enumerate(wheels):
-            wheel_off[i] = 0 if _touch(c.getContactPoints(ugv, ter, j, -1)) else wheel_off[i] + 1
-        if max(wheel_off) * dt >= WHEEL_LOSS_S:
-            res["wheel_loss"], res["fail_xy"] = True, xys[-max(wheel_off)]
-            break
-        body_on = body_on + 1 if _touch(c.getContactPoints(ugv, ter, -1, -1)) else 0
-        if body_on * dt >= BODY_CONTACT_S:
-            res["body_contact"], res["fail_xy"] = True, xys[-body_on]
-            break
-        hist.append(prog)
-        if len(hist) > win and hist[-1] - hist[-1 - win] < STALL_MIN_M:
-            res["stall"], res["fail_xy"] = True, xys[-1 - win]
-            break
-    if not reached and not (res["tip"] or res["wheel_loss"] or res["body_contact"] or res["stall"]):
-        res["stall"], res["fail_xy"] = True, (xys[-1] if xys else start)
-    res["pass"] = reached and not (res["tip"] or res["wheel_loss"] or res["body_contact"] or res["stall"])
+    if not reached and not any(res[k] for k in FAILS):
+        res["stall"], res["fail_xy"] = True, xys[-1]
+    res["pass"] = reached and not any(res[k] for k in FAILS)
     res["time_s"] = t
+    res["trace"] = np.array(xys[::TRACE_EVERY] + [xys[-1]])
     return res
 
 
@@ -480,20 +481,23 @@ def sample(families: list[str], per_kind: int, windows: int, seed: int, extra: d
 
 
 def run(patches: list[Patch], n_random: int = 8, seed: int = 0, cfg: StereoPathConfig = CFG,
-        progress: Callable[[int, int], None] | None = None) -> list[dict]:
+        progress: Callable[[int, int], None] | None = None, traces: list | None = None) -> list[dict]:
     """One row per drive: the patch, the drive, the rule's and physics' verdicts and their agreement. The
-    random drives draw from their own generator (``seed``), independent of the rule."""
+    random drives draw from their own generator (``seed``), independent of the rule; ``traces`` (a list)
+    receives each drive's driven trace."""
     cap = env_capability(cfg)
     rng = np.random.default_rng([seed, 1])
     sim = Sim(PHYSICS_HZ)
     rows = []
+    traces = [] if traces is None else traces
     try:
         for i, p in enumerate(patches):
             ok16 = vehicle_truth(p.heights_m, p.cell_m, cap).heading_ok
             terrain = _terrain_of(p.heights_m, p.cell_m)
             for h, o, how in drives_of(p, rng, n_random):
-                rule = rule_on_drive(p, h, o, cap, ok16)
                 phys = drive(sim, terrain, h, o)
+                rule = rule_on_drive(p, h, o, cap, ok16, phys["trace"])
+                traces.append(phys["trace"])
                 rows.append({
                     "patch": i, "family": p.family, "kind": p.kind, "boundary": p.boundary, "cell_m": p.cell_m,
                     "params": ";".join(f"{k}={v:.4g}" for k, v in p.params.items()),
@@ -597,17 +601,19 @@ def load_patches(path: Path) -> list[Patch]:
                 for i, m in enumerate(meta)]
 
 
-def rescore(rows: list[dict], patches: list[Patch], cfg: StereoPathConfig = CFG) -> list[dict]:
+def rescore(rows: list[dict], patches: list[Patch], cfg: StereoPathConfig = CFG,
+            traces: list[np.ndarray] | None = None) -> list[dict]:
     """The rule's verdicts of a run's drives again, on its saved patches and physics (a changed rule is judged
     without driving again; the physics columns are kept)."""
     cap = env_capability(cfg)
     out = []
     ok16 = {}
-    for r in rows:
+    for j, r in enumerate(rows):
         p = patches[r["patch"]]
         if r["patch"] not in ok16:
             ok16[r["patch"]] = vehicle_truth(p.heights_m, p.cell_m, cap).heading_ok
-        rule = rule_on_drive(p, r["heading_deg"], r["lane_m"], cap, ok16[r["patch"]])
+        rule = rule_on_drive(p, r["heading_deg"], r["lane_m"], cap, ok16[r["patch"]],
+                             None if traces is None else traces[j])
         fail = None if r["physics"] else np.array([float(r["fail_x_m"]), float(r["fail_y_m"])])
         out.append(dict(r, rule=rule["rule"], truth16=rule["truth16"], rule_reasons=rule["rule_reasons"],
                         verdict=verdict(rule, {"pass": r["physics"], "fail_xy": fail})))
@@ -630,7 +636,12 @@ def main(argv: list[str] | None = None) -> int:
                          "is now, without driving again; prints the summary (development aid)")
     a = ap.parse_args(argv)
     if a.rescore is not None:
-        rows = rescore(read_rows(a.rescore / "drives.csv"), load_patches(a.rescore / "patches.npz"))
+        tr = a.rescore / "traces.npz"
+        traces = None
+        if tr.exists():
+            with np.load(tr) as z:
+                traces = [z[f"t{i}"] for i in range(len(z.files))]
+        rows = rescore(read_rows(a.rescore / "drives.csv"), load_patches(a.rescore / "patches.npz"), traces=traces)
         print("\n".join(summary(rows, 0.0)))
         return 0
     fams = [f.strip() for f in a.families.split(",") if f.strip()]
@@ -639,13 +650,15 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.perf_counter()
     patches = sample(fams, a.per_kind, a.windows, a.seed,
                      {"heightmap_path": a.heightmap, "cell_m": a.heightmap_cell_m, "dem_path": a.dem})
+    traces: list[np.ndarray] = []
     rows = run(patches, a.random, a.seed,
-               progress=lambda i, n: print(f"patch {i}/{n}", file=sys.stderr, flush=True))
+               progress=lambda i, n: print(f"patch {i}/{n}", file=sys.stderr, flush=True), traces=traces)
     lines = summary(rows, time.perf_counter() - t0)
     print("\n".join(lines))
     if a.out is not None:
         a.out.mkdir(parents=True, exist_ok=True)
         save_patches(patches, a.out / "patches.npz")
+        np.savez_compressed(a.out / "traces.npz", **{f"t{i}": t_ for i, t_ in enumerate(traces)})
         with open(a.out / "drives.csv", "w", newline="") as f:
             w = csv.DictWriter(f, fieldnames=list(rows[0]))
             w.writeheader()

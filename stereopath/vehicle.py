@@ -19,8 +19,8 @@ behind the axle):
    the terrain under it lowered by the sphere's profile (a grey dilation over the wheel's disc); the
    caster's is the terrain under it. The three contacts give the contact plane.
 2. **Slope** (``SLOPE``): the plane's tilt exceeds the slope envelope at the direction of travel relative
-   to the plane's uphill direction (:data:`SLOPE_ENVELOPE_DEG`, measured in PyBullet: 25.6 deg straight up,
-   31.8 across, 20.8 straight down, interpolated between; scaled by ``climbable_slope_deg``).
+   to the plane's uphill direction (:data:`SLOPE_ENVELOPE_DEG`, measured in PyBullet: 23.7 deg straight up,
+   29.4 across, 20.8 straight down, interpolated between; scaled by ``climbable_slope_deg``).
 3. **Step** (``STEP``): under a wheel or the caster the terrain jumps by more than ``climbable_step_m``
    between neighbouring cells (largest 4-neighbour difference over the contact's disc).
 4. **Roughness** (``ROUGH``): a wheel is perched: held up by a bump or edge within its radius by
@@ -127,16 +127,18 @@ def departure_angle_deg(g: UGVGeometry = UGV) -> float:
     return math.degrees(math.atan2(g.ground_clearance_m, g.rear_overhang_m))
 
 
-#: The slope envelope measured in PyBullet (``benchmarks/slope_envelope.py``): the steepest smooth ramp
-#: [deg] the UGV drives over without stall, tip, wheel-contact loss or body contact, by the direction of
-#: travel relative to the ramp's uphill direction (0 = straight up, 90 = across, 180 = straight down), at
-#: 22.5 deg steps (the vehicle is left-right symmetric: -phi = phi). Downhill binds (the centre of mass,
-#: 4 cm behind the axle, passes ahead of it near atan(0.04 / 0.10) and the nose drops onto the ground);
-#: uphill the wheels lose traction as the load moves onto the frictionless caster; across, the UGV holds
-#: on up to ~32 deg; on diagonals uphill the wheels must hold the cross-slope pull too. Bisected to
-#: 0.07 deg per direction with the benchmark's own drive (0.3 m/s, 240 Hz, the env's motors and friction).
+#: The slope envelope measured in PyBullet (``benchmarks/slope_envelope.py``): the steepest slope [deg] the
+#: UGV drives on without stall, tip, wheel-contact loss or body contact, by the direction of travel relative
+#: to the uphill direction (0 = straight up, 90 = across, 180 = straight down), at 22.5 deg steps (the
+#: vehicle is left-right symmetric: -phi = phi). Each value is the lower of two measurements, bisected to
+#: 0.07 deg with the validation benchmark's own drive (0.3 m/s, 240 Hz, the env's motors and friction):
+#: arriving from flat ground over a smooth 0.4 m ramp, and starting from rest on a plane (which binds in
+#: most directions: the wheels must break away on the slope). Downhill binds (the centre of mass, 4 cm
+#: behind the axle, passes ahead of it near atan(0.04 / 0.10) and the nose drops onto the ground); uphill
+#: the wheels lose traction as the load moves onto the frictionless caster; on diagonals uphill the wheels
+#: must hold the cross-slope pull too; across, the UGV holds on up to ~29 deg.
 SLOPE_ENVELOPE_PHI_DEG = (0.0, 22.5, 45.0, 67.5, 90.0, 112.5, 135.0, 157.5, 180.0)
-SLOPE_ENVELOPE_DEG = (25.59, 22.66, 24.03, 27.09, 31.81, 31.88, 28.14, 22.16, 20.84)
+SLOPE_ENVELOPE_DEG = (23.72, 21.49, 21.63, 24.03, 29.40, 31.88, 27.09, 22.10, 20.81)
 #: the nominal climbable slope the envelope was measured at (``ugv_climbable_slope_deg``'s default); another
 #: value scales every direction's limit alike: tan(limit) * tan(value) / tan(this)
 ENVELOPE_NOMINAL_DEG = 21.0
