@@ -187,6 +187,7 @@ def test_an_event_on_the_way_makes_reaching_the_goal_no_success() -> None:
     env.reset(seed=seed, options={"ugv_pose": (1.0 + rise / math.tan(slope), float(g[1]), math.pi)})
     gt = env.unwrapped.ground_truth()
     gt.kind[:] = GROUND
+    gt.heading_ok[:] = (1 << gt.n_headings) - 1  # every heading passes everywhere
     for _ in range(400):  # 0.3 m/s, steered at the goal from the true pose (a scripted test driver)
         x, y, yaw = env.unwrapped.sim.ugv_pose()[[0, 1, 5]]
         err = math.atan2(g[1] - y, g[0] - x) - yaw
