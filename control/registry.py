@@ -14,7 +14,7 @@ from stereopath.control.limits import MotionLimits
 from stereopath.control.protocol import Controller
 from stereopath.control.pure_pursuit import PurePursuitConfig, RegulatedPurePursuit
 from stereopath.control.smoothing import Trajectory
-from stereopath.plugins import CONTROLLER_GROUP, accepts_keyword, entry_point_names, resolve
+from stereopath.plugins import CONTROLLER_GROUP, PluginProtocolError, accepts_keyword, entry_point_names, resolve
 
 DEFAULT_CONTROLLER = "pure_pursuit"
 
@@ -57,6 +57,6 @@ def make_controller(spec: str, trajectory: Trajectory, limits: MotionLimits, **o
     """
     controller = resolve_controller(spec)(trajectory, limits, **options)
     if not isinstance(controller, Controller):
-        raise TypeError(f"controller {spec!r} built a {type(controller).__name__}, which lacks the controller "
-                        "protocol: a step(pose, dt_s) -> (v_mps, omega_radps, done) method")
+        raise PluginProtocolError(f"controller {spec!r} built a {type(controller).__name__}, which lacks the "
+                                  "controller protocol: a step(pose, dt_s) -> (v_mps, omega_radps, done) method")
     return controller

@@ -403,6 +403,12 @@ def _try_generate(cfg: StereoPathConfig, rng: np.random.Generator, footprint_rad
     return t
 
 
+class InfeasibleScene(RuntimeError):
+    """No feasible scene for the config in the generator's tries: the config asks for more than fits
+    (too many or too large obstacles for ``arena_size_m``). A user error of the config, not a bug: the
+    command line prints it as one line with exit status 2."""
+
+
 def earth_texture_replaced(cfg: StereoPathConfig) -> bool:
     """Whether ``cfg.ground_texture`` replaces the earth texture (:func:`generate` then draws the look
     after the scene; a user's ``heightmap_texture`` array is never replaced)."""
@@ -437,9 +443,11 @@ def _generate_scene(cfg: StereoPathConfig, rng: np.random.Generator, footprint_r
         t = _try_generate(cfg, rng, footprint_radius_m)
         if t is not None:
             return t
-    raise RuntimeError(
-        "no feasible scene in 100 attempts: the configuration packs too many obstacles into the arena "
-        f"(n_hills={cfg.n_hills}, n_pits={cfg.n_pits}, n_blocks={cfg.n_blocks}, n_walls={cfg.n_walls})"
+    raise InfeasibleScene(
+        f"no feasible scene in 100 attempts: the configuration packs too many obstacles into the arena "
+        f"(arena_size_m={cfg.arena_size_m}, n_hills={cfg.n_hills}, n_pits={cfg.n_pits}, n_blocks={cfg.n_blocks}, "
+        f"n_walls={cfg.n_walls}, relief_radius_m={cfg.relief_radius_m}, start_goal_separation_m="
+        f"{cfg.start_goal_separation_m}): lower the counts or sizes, or enlarge arena_size_m"
     )
 
 

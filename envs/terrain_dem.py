@@ -50,7 +50,7 @@ import cv2
 import numpy as np
 
 from stereopath.envs.config import StereoPathConfig
-from stereopath.envs.terrain import Terrain, _uniform
+from stereopath.envs.terrain import InfeasibleScene, Terrain, _uniform
 
 #: a DEM must have at least this many samples per side; a window at least MIN_WINDOW samples
 MIN_DEM_SIDE = 16
@@ -211,7 +211,7 @@ def generate_dem(cfg: StereoPathConfig, rng: np.random.Generator, footprint_radi
         t = place_scene(cfg, rng, heights, footprint_radius_m)
         if t is not None:
             return t
-    raise RuntimeError(
+    raise InfeasibleScene(
         f"no feasible DEM window in {MAX_TRIES} attempts (start and goal in one free component of the "
         f"footprint-eroded free space): lower terrain_relief_m={cfg.terrain_relief_m}, n_blocks={cfg.n_blocks}, "
         f"n_walls={cfg.n_walls} or start_goal_separation_m={cfg.start_goal_separation_m}, or use a smoother dem_path")

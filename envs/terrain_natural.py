@@ -62,6 +62,7 @@ from stereopath.envs.terrain import (
     GROUND,
     BoxObstacle,
     Disc,
+    InfeasibleScene,
     Relief,
     Terrain,
     _box_radius,
@@ -407,7 +408,7 @@ def generate_natural(cfg: StereoPathConfig, rng: np.random.Generator, footprint_
             t.reliefs = reliefs
             t.requested_counts.update(requested)
             return t
-    raise RuntimeError(
+    raise InfeasibleScene(
         f"no feasible natural scene in {MAX_TRIES} attempts (start and goal in one free component of the "
         f"footprint-eroded free space): lower terrain_relief_m={cfg.terrain_relief_m}, n_blocks={cfg.n_blocks}, "
         f"n_walls={cfg.n_walls} or start_goal_separation_m={cfg.start_goal_separation_m}, or enlarge arena_size_m")

@@ -17,7 +17,14 @@ from stereopath.planning.ompl_adapter import OMPL_PLANNERS, OMPLPlanner, ompl_av
 from stereopath.planning.prm import PRMPlanner
 from stereopath.planning.problem import Planner
 from stereopath.planning.theta_star import ThetaStarPlanner
-from stereopath.plugins import PLANNER_GROUP, PluginError, accepts_keyword, entry_point_names, resolve
+from stereopath.plugins import (
+    PLANNER_GROUP,
+    PluginError,
+    PluginProtocolError,
+    accepts_keyword,
+    entry_point_names,
+    resolve,
+)
 
 _CORE = ("image_based", "image_based_paper", "astar", "prm", "theta_star")
 
@@ -83,8 +90,8 @@ def make_planner(name: str, **options: Any) -> Planner:
     factory = resolve_planner(name)
     planner = factory(**options)
     if not isinstance(planner, Planner):
-        raise TypeError(f"planner {name!r} built a {type(planner).__name__}, which lacks the planner protocol: "
-                        "a `name` attribute and a `plan(problem) -> PlanResult` method")
+        raise PluginProtocolError(f"planner {name!r} built a {type(planner).__name__}, which lacks the planner "
+                                  "protocol: a `name` attribute and a `plan(problem) -> PlanResult` method")
     return planner
 
 

@@ -303,9 +303,14 @@ class CsvAppender:
     def _write_line(self, values: Sequence[str]) -> None:
         buf = io.StringIO()
         csv.writer(buf, lineterminator="\n").writerow(values)
-        self._fh.write(buf.getvalue())
-        self._fh.flush()
-        os.fsync(self._fh.fileno())
+        try:
+            self._fh.write(buf.getvalue())
+            self._fh.flush()
+            os.fsync(self._fh.fileno())
+        except OSError as err:  # a full disk: the row is torn (repaired on resume); say which file
+            from stereopath.outputs import OutputError
+
+            raise OutputError(f"cannot write {self.path}: {err.strerror or err}") from err
 
     def append(self, row: dict[str, Any]) -> None:
         self._write_line([_cell(row.get(f)) for f in self.fields])
@@ -450,13 +455,12 @@ def paths_file(out_dir: Path, job: Job) -> Path:
 
 
 def _save_paths(out_dir: Path, job: Job, paths: dict[str, Any]) -> None:
-    import numpy as np
+
+    from stereopath.outputs import save_npz
 
     target = paths_file(out_dir, job)
     target.parent.mkdir(parents=True, exist_ok=True)
-    tmp = target.with_name(target.stem + ".tmp.npz")
-    np.savez_compressed(tmp, **paths)
-    os.replace(tmp, target)
+    save_npz(target, root=Path(out_dir), **paths)
 
 
 # --- the sweep --------------------------------------------------------------------------------------
@@ -526,7 +530,13 @@ class _Lock:
         self._fh: Any = None
 
     def __enter__(self) -> _Lock:
-        self._fh = open(self.path, "w")  # noqa: SIM115
+        # O_NOFOLLOW: a link planted as the lock file is refused, never truncated through
+        flags = os.O_WRONLY | os.O_CREAT | os.O_TRUNC | getattr(os, "O_NOFOLLOW", 0)
+        try:
+            self._fh = os.fdopen(os.open(self.path, flags, 0o644), "w")
+        except OSError as err:
+            raise RuntimeError(f"cannot open the lock {self.path} ({err.strerror or err}); remove it if it is a "
+                               "symbolic link") from None
         try:
             import fcntl
         except ImportError:  # not POSIX: no lock
@@ -587,11 +597,8 @@ def run_sweep(jobs: Sequence[Job], out_dir: Path | str, *, episode_fn: EpisodeFn
                 if job.key in present:  # never a second row for one combination
                     return
                 present.add(job.key)
-                if paths is not None and save_paths:
-                    try:
-                        _save_paths(out, job, paths)
-                    except OSError:
-                        pass  # the figure misses this episode; the row is what counts
+                if paths is not None and save_paths:  # a failed write ends the sweep (OutputError)
+                    _save_paths(out, job, paths)
                 appender.append(row)
                 state.done += 1
                 state.failed += bool(row.get("error"))
@@ -837,13 +844,13 @@ def save_scene(out_dir: Path, difficulty: str, settings: str, seed: int) -> Path
             obs, info = env.reset(seed=int(seed))
         cal = info["calibration"]
         truth = env.unwrapped.ground_truth()
+        from stereopath.outputs import save_npz
+
         target.parent.mkdir(parents=True, exist_ok=True)
-        tmp = target.with_name(target.stem + ".tmp.npz")
-        np.savez_compressed(tmp, left=obs["left"], K=np.asarray(cal["K"], float),
-                            image_size=np.asarray(cal["image_size"], int), left_pose=np.asarray(cal["left_pose"]),
-                            kind=np.asarray(truth.kind, np.uint8), cell_size_m=float(truth.cell_size_m),
-                            origin_m=np.asarray(truth.origin_m, float))
-        os.replace(tmp, target)
+        save_npz(target, root=Path(out_dir), left=obs["left"], K=np.asarray(cal["K"], float),
+                 image_size=np.asarray(cal["image_size"], int), left_pose=np.asarray(cal["left_pose"]),
+                 kind=np.asarray(truth.kind, np.uint8), cell_size_m=float(truth.cell_size_m),
+                 origin_m=np.asarray(truth.origin_m, float))
     finally:
         env.close()
     return target

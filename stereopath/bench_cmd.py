@@ -12,7 +12,7 @@ import time
 from pathlib import Path
 from typing import Any, TextIO
 
-from stereopath.cli import UsageError, prepare_out_dir, user_errors_exit_2
+from stereopath.cli import UsageError, out_dir_arg, prepare_out_dir, user_errors_exit_2
 
 DEFAULT_PLANNERS = "image_based,astar,prm"
 DEFAULT_MAPS = "stereo,image"
@@ -70,7 +70,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--paper", action="store_true",
                    help=f"the paper's scenes paper_scene1..4 with {PAPER_PLANNERS} on the {PAPER_MAPS} map "
                    f"(seeds {PAPER_SEEDS} unless --seeds); prints the comparison with its Tables I-IV")
-    p.add_argument("--out", type=Path, required=True, help="output directory (created if missing)")
+    p.add_argument("--out", type=out_dir_arg, required=True,
+                   help="output directory (created if missing). An existing one is resumed, so bench has no --force: "
+                   "episodes.csv only gains rows (its error rows are rerun unless --keep-errors), while sweep.json, "
+                   "summary.md and the plots are rebuilt from it, each listed as 'replaced FILE' at the end")
     p.add_argument("--figure-seeds", type=int, default=3,
                    help="draw the paths of all planners for this many seeds (default 3; 0 = none)")
     p.add_argument("--keep-errors", action="store_true",
@@ -89,6 +92,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 
 # --- input ------------------------------------------------------------------------------------------
+def _given(value: str | None, default: str) -> str:
+    """An option's text, or ``default`` when the option is absent. An option given empty (``--seeds ""``)
+    stays empty, and is refused by its parser: only an absent option means the default."""
+    return default if value is None else value
+
+
 def _split(text: str) -> list[str]:
     return list(dict.fromkeys(x.strip() for x in text.split(",") if x.strip()))
 
@@ -102,13 +111,17 @@ def _json_value(text: str) -> Any:
 
 
 def parse_sweep_params(items: list[str]) -> dict[str, list[Any]]:
-    """``["image_noise_std=0,4,8"]`` -> ``{"image_noise_std": [0, 4, 8]}``; bad text raises ValueError."""
+    """``["image_noise_std=0,4,8"]`` -> ``{"image_noise_std": [0, 4, 8]}``; bad text, or a field given
+    twice (the rule of ``--set``: each field once), raises ValueError."""
     out: dict[str, list[Any]] = {}
     for item in items:
         field, sep, values = item.partition("=")
         field = field.strip()
         if not sep or not field or not values.strip():
             raise ValueError(f"--sweep-param expects FIELD=V1,V2,..., got {item!r}")
+        if field in out:
+            raise ValueError(f"--sweep-param {field}: given twice; give each field once, with all its values "
+                             f"({field}=V1,V2,...)")
         out[field] = [_json_value(v.strip()) for v in values.split(",") if v.strip()]
     return out
 
@@ -157,11 +170,12 @@ def run(args: argparse.Namespace) -> int:
             raise UsageError(f"--out {out}: not a directory; --report-only reads DIR/{bench.CSV_NAME} of an "
                              "earlier sweep")
         prepare_out_dir(out, files=("summary.md",))
+        before = _names(out)
         try:
             files = report.write_report(out, figure_seeds=args.figure_seeds, paper=args.paper)
         except ValueError as err:
             parser.error(f"--report-only: {err}")
-        _print_files(files)
+        _print_files(files, before)
         if args.paper:
             print((out / "paper.md").read_text())
         return 0
@@ -173,9 +187,12 @@ def run(args: argparse.Namespace) -> int:
     problem = bench.csv_columns_problem(out / bench.CSV_NAME)
     if problem:
         raise UsageError(f"--out {out}: {problem}")
+    before = _names(out)  # the files this run replaces are named as such at the end
     previous = report.read_spec(out)
     _merge_spec(previous, spec)
-    (out / report.SWEEP_SPEC).write_text(json.dumps(previous, indent=2))
+    from stereopath.outputs import write_text
+
+    write_text(out / report.SWEEP_SPEC, json.dumps(previous, indent=2), root=out)
     sys.stderr.write(f"bench: {len(jobs)} episodes ({len(spec['planners'])} planners x {len(spec['maps'])} maps x "
                      f"{len(spec['seeds'])} seeds x {len(spec['difficulties'])} difficulties x "
                      f"{spec['n_settings']} settings) -> {out / bench.CSV_NAME}\n")
@@ -200,7 +217,7 @@ def run(args: argparse.Namespace) -> int:
                      f"already done, in {result.elapsed_s:.1f} s\n")
     files = report.write_report(out, figure_seeds=args.figure_seeds, paper=args.paper)
     _print_table(report.load_rows(out / bench.CSV_NAME))
-    _print_files(files)
+    _print_files([out / report.SWEEP_SPEC, *files], before)
     if args.paper:
         print()
         print((out / "paper.md").read_text())
@@ -228,7 +245,7 @@ def _build(args: argparse.Namespace, parser: argparse.ArgumentParser) -> dict[st
     if args.figure_seeds < 0:
         parser.error(f"--figure-seeds: {args.figure_seeds} must be >= 0")
     known = available_planners()
-    planners_text = args.planners or (PAPER_PLANNERS if args.paper else DEFAULT_PLANNERS)
+    planners_text = _given(args.planners, PAPER_PLANNERS if args.paper else DEFAULT_PLANNERS)
     planners = list(known) if planners_text.strip() == "all" else _split(planners_text)
     if not planners:
         parser.error("--planners: no planner given")
@@ -243,30 +260,30 @@ def _build(args: argparse.Namespace, parser: argparse.ArgumentParser) -> dict[st
             sys.stderr.write(f"stereopath bench: error: --episode-fn: {args.episode_fn!r} failed to load: {msg}\n")
             raise SystemExit(2) from None
     _check_one_controller(args.out, args.controller)
-    maps = _split(args.maps or (PAPER_MAPS if args.paper else DEFAULT_MAPS))
+    maps = _split(_given(args.maps, PAPER_MAPS if args.paper else DEFAULT_MAPS))
     bad = [m for m in maps if m not in MAP_CHOICES]
     if bad or not maps:
         parser.error(f"--maps: {', '.join(bad) or 'none given'}; choose from {', '.join(MAP_CHOICES)}")
     try:
-        seeds = bench.parse_seeds(args.seeds or (PAPER_SEEDS if args.paper else DEFAULT_SEEDS),
+        seeds = bench.parse_seeds(_given(args.seeds, PAPER_SEEDS if args.paper else DEFAULT_SEEDS),
                                   max_seeds=bench.MAX_SEEDS)
     except ValueError as err:
         parser.error(str(err))
     if args.ladder:
         from stereopath.envs.ladder import LADDER_LEVELS
 
-        if args.paper or args.difficulty:
+        if args.paper or args.difficulty is not None:
             raise UsageError("--ladder runs the ladder's levels; do not give --paper or --difficulty with it")
         if not LADDER_LEVELS:
             raise UsageError("--ladder: the ladder's levels are not defined yet (stereopath.envs.ladder.LADDER_LEVELS "
                              "is empty); compare presets meanwhile with --difficulty A,B,C (e.g. easy,default,hard)")
         difficulties = list(LADDER_LEVELS)
     elif args.paper:
-        if args.difficulty:
+        if args.difficulty is not None:
             parser.error("--paper runs paper_scene1..4; do not give --difficulty with it")
         difficulties = ["paper_scene1", "paper_scene2", "paper_scene3", "paper_scene4"]
     else:
-        difficulties = _split(args.difficulty or "default")
+        difficulties = _split(_given(args.difficulty, "default"))
         bad = [d for d in difficulties if d not in DIFFICULTIES]
         if bad or not difficulties:
             parser.error(f"--difficulty: {', '.join(bad) or 'none given'}; choose from {', '.join(DIFFICULTIES)}")
@@ -277,7 +294,10 @@ def _build(args: argparse.Namespace, parser: argparse.ArgumentParser) -> dict[st
         parser.error(str(err))
     if args.robustness:
         for field, values in ROBUSTNESS.items():
-            sweep.setdefault(field, list(values))
+            if field in sweep:  # one rule for repeated options: each field once
+                parser.error(f"--sweep-param {field}: --robustness sweeps it too "
+                             f"({','.join(str(v) for v in values)}); give it once")
+            sweep[field] = list(values)
     jobs: list[Any] = []
     base_settings: dict[str, str] = {}
     curves: dict[str, dict[str, list[list[Any]]]] = {}
@@ -372,7 +392,7 @@ def _command_line(args: argparse.Namespace, planners: list[str], maps: list[str]
     if args.paper:
         parts.append("--paper")
     parts += ["--planners", ",".join(planners), "--maps", ",".join(maps),
-              "--seeds", args.seeds or (PAPER_SEEDS if args.paper else DEFAULT_SEEDS)]
+              "--seeds", _given(args.seeds, PAPER_SEEDS if args.paper else DEFAULT_SEEDS)]
     if args.ladder:
         parts.append("--ladder")
     elif not args.paper:
@@ -421,6 +441,12 @@ def _print_table(rows: list[dict[str, Any]]) -> None:
               f"{st['any_collision'].cell(2):>18s} {st['planning_s'].cell(4):>26s}  {report.settings_label(key[1])}")
 
 
-def _print_files(files: list[Path]) -> None:
+def _names(out: Path) -> set[str]:
+    """The names in ``out`` now (to tell the files a run replaces from those it writes new)."""
+    return {p.name for p in out.iterdir()} if out.is_dir() else set()
+
+
+def _print_files(files: list[Path], before: set[str] | None = None) -> None:
+    """``wrote FILE`` for a new file, ``replaced FILE`` for one an earlier run in DIR had written."""
     for f in files:
-        print(f"wrote {f}")
+        print(f"{'replaced' if f.name in (before or set()) else 'wrote'} {f}")

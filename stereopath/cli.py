@@ -5,7 +5,10 @@ results) end the command with exit status 2 and one line on stderr,
 ``stereopath COMMAND: error: ...``, naming the option, field or file and what is allowed; no
 traceback. Subcommands raise :class:`UsageError` for them (argparse's own errors are shortened to
 the same one line); anything else is a bug and keeps its traceback. Outputs are checked (and the
-directory created) before any work, so a long run never ends in "cannot write".
+directory created) before any work, so a long run rarely ends in "cannot write"; a write that fails
+anyway (a full disk) is one line naming the file and exit status 1
+(:class:`stereopath.outputs.OutputError`). A closed stdout (``stereopath ... | head -1``) ends the
+command quietly with status 141 (128 + SIGPIPE, as a tool killed by SIGPIPE), after its files are written.
 """
 
 from __future__ import annotations
@@ -23,10 +26,13 @@ class UsageError(Exception):
     """A user error: :func:`main` prints it as one line and returns exit status 2."""
 
 
-def _print_usage_error(command: str, err: UsageError) -> int:
+def _print_usage_error(command: str, err: Exception) -> int:
+    """The one line; status 2 for a :class:`UsageError`, 1 for a failed write (``OutputError``)."""
+    from stereopath.outputs import OutputError
+
     text = " ".join(str(err).split())
     sys.stderr.write(f"stereopath {command}: error: {text}\n")
-    return 2
+    return 1 if isinstance(err, OutputError) else 2
 
 
 def user_errors_exit_2(command: str) -> Callable[[Callable[[argparse.Namespace], int]],
@@ -37,9 +43,11 @@ def user_errors_exit_2(command: str) -> Callable[[Callable[[argparse.Namespace],
     def wrap(run: Callable[[argparse.Namespace], int]) -> Callable[[argparse.Namespace], int]:
         @functools.wraps(run)
         def checked(args: argparse.Namespace) -> int:
+            from stereopath.outputs import OutputError
+
             try:
                 return run(args)
-            except UsageError as err:
+            except (UsageError, OutputError) as err:
                 return _print_usage_error(command, err)
 
         return checked
@@ -66,13 +74,33 @@ def non_negative_int(text: str) -> int:
     return value
 
 
-def prepare_out_dir(path: Path | str, option: str = "--out", files: Sequence[str] = ()) -> Path:
+def out_dir_arg(text: str) -> Path:
+    """argparse type of ``--out``: a path; empty, or a name longer than the file system takes, is refused."""
+    from stereopath.outputs import out_path_problem
+
+    problem = out_path_problem(text)
+    if problem:
+        raise argparse.ArgumentTypeError(problem)
+    return Path(text)
+
+
+def prepare_out_dir(path: Path | str, option: str = "--out", files: Sequence[str] = (),
+                    force: bool | None = None) -> Path:
     """Create the output directory if missing and check that it takes files; UsageError if not.
 
     Called before any work. ``files``: the names the command will write there; each one that
-    exists already must be a writable regular file (it is overwritten).
+    exists already must be a writable regular file. ``force``: False refuses to replace any of them
+    (an earlier run's results: give --force), True replaces them, None (``bench``, which resumes into
+    its folder) replaces them and the command says which. Refused too (:mod:`stereopath.outputs`): an
+    empty path, a name too long for the file system, a directory that is itself a symbolic link, and a
+    symbolic link anywhere inside it that points outside it.
     """
-    p = Path(path)
+    from stereopath.outputs import check_out_dir, existing, outside_links
+
+    try:
+        p = check_out_dir(path, option)
+    except ValueError as err:
+        raise UsageError(str(err)) from None
     allowed = "give a writable directory (created if missing)"
     if p.exists() and not p.is_dir():
         raise UsageError(f"{option} {p}: exists and is not a directory; {allowed}")
@@ -80,11 +108,22 @@ def prepare_out_dir(path: Path | str, option: str = "--out", files: Sequence[str
         p.mkdir(parents=True, exist_ok=True)
     except OSError as err:
         raise UsageError(f"{option} {p}: cannot create the directory ({err.strerror or err}); {allowed}") from None
+    links = outside_links(p)
+    if links:
+        link, target = links[0]
+        more = f" (and {len(links) - 1} more)" if len(links) > 1 else ""
+        raise UsageError(f"{option} {p}: {link} is a symbolic link to {target}, outside the folder{more}; the "
+                         "command does not write through links: remove it or use another --out")
     for name in files:
         f = p / name
         if f.is_dir() or (f.exists() and not os.access(f, os.W_OK)):
             raise UsageError(f"{option} {p}: {name} there is {'a directory' if f.is_dir() else 'not writable'}; "
                              f"the command writes it as a file")
+    if force is False:
+        there = existing(p, files)
+        if there:
+            raise UsageError(f"{option} {p}: holds an earlier run's {', '.join(there)}; give --force to replace "
+                             "them, or another --out")
     try:
         with tempfile.NamedTemporaryFile(dir=p, prefix=".stereopath_write_check_"):
             pass
@@ -126,15 +165,31 @@ def main(argv: Sequence[str] | None = None) -> int:
         from stereopath.bench import import_quietly
 
         import_quietly("pybullet")  # its build-time banner would be a second line on stderr
-    parser = build_parser(only)
-    args = parser.parse_args(words)
-    if args.command is None:
-        parser.print_help()
-        return 0
+    from stereopath.outputs import OutputError
+
     try:
-        return int(args.func(args))
-    except UsageError as err:  # a subcommand without the decorator
-        return _print_usage_error(args.command, err)
+        parser = build_parser(only)
+        args = parser.parse_args(words)
+        if args.command is None:
+            parser.print_help()
+            return 0
+        try:
+            return int(args.func(args))
+        except (UsageError, OutputError) as err:  # a subcommand without the decorator
+            return _print_usage_error(args.command, err)
+    except BrokenPipeError:  # stdout closed by the reader (| head): the files are written; end quietly
+        _silence_stdout()
+        return 141
+
+
+def _silence_stdout() -> None:
+    """Point fd 1 at /dev/null, so that the interpreter's final flush of stdout raises nothing."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, 1)
+        os.close(devnull)
+    except OSError:
+        pass
 
 
 if __name__ == "__main__":  # python -m stereopath.cli: run the imported module's main, so that the

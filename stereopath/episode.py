@@ -304,25 +304,26 @@ def draw_trajectory_plot(rec: EpisodeRecord, path: Path) -> None:
 
 
 def write_outputs(metrics: dict[str, Any], rec: EpisodeRecord, out_dir: Path, video: bool = False) -> list[Path]:
+    """metrics.json, overlay.png, trajectory.png (and episode.mp4) in ``out_dir``, each written to a
+    temporary name and renamed (:mod:`stereopath.outputs`); a failed write raises ``OutputError``."""
+    from stereopath import outputs
+
     out_dir.mkdir(parents=True, exist_ok=True)
     written = []
     mpath = out_dir / "metrics.json"
     # strict JSON: a figure that does not exist for this run (e.g. no trajectory) is null, not NaN
     clean = {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in metrics.items()}
-    mpath.write_text(json.dumps(clean, indent=2, allow_nan=False))
-    written.append(mpath)
-    opath = out_dir / "overlay.png"
-    cv2.imwrite(str(opath), draw_overlay(rec))
-    written.append(opath)
-    tpath = out_dir / "trajectory.png"
-    draw_trajectory_plot(rec, tpath)
-    written.append(tpath)
+    written.append(outputs.write_text(mpath, json.dumps(clean, indent=2, allow_nan=False), root=out_dir))
+    written.append(outputs.write_image(out_dir / "overlay.png", draw_overlay(rec), root=out_dir))
+    written.append(outputs.write_atomic(out_dir / "trajectory.png", lambda tmp: draw_trajectory_plot(rec, tmp),
+                                        root=out_dir))
     if video:
         import imageio.v2 as imageio
 
-        vpath = out_dir / "episode.mp4"
-        with imageio.get_writer(str(vpath), fps=5) as writer:
-            for frame in rec.frames:
-                writer.append_data(frame)
-        written.append(vpath)
+        def write_video(tmp: Path) -> None:
+            with imageio.get_writer(str(tmp), fps=5) as writer:
+                for frame in rec.frames:
+                    writer.append_data(frame)
+
+        written.append(outputs.write_atomic(out_dir / "episode.mp4", write_video, root=out_dir))
     return written

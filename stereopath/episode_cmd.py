@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import difflib
 import json
@@ -10,7 +11,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from stereopath.cli import UsageError, non_negative_int, prepare_out_dir, user_errors_exit_2
+from stereopath.cli import UsageError, non_negative_int, out_dir_arg, prepare_out_dir, user_errors_exit_2
 
 #: the files ``episode`` writes into --out (episode.mp4 with --video)
 OUTPUT_FILES = ("metrics.json", "overlay.png", "trajectory.png")
@@ -38,7 +39,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--map", dest="map_kind", default="stereo", choices=("stereo", "image"),
                    help="stereo = depth-aware traversability map; image = the paper's depth-blind single-image map")
     p.add_argument("--difficulty", default="default", choices=DIFFICULTIES, help="scene preset")
-    p.add_argument("--out", type=Path, required=True, help="output directory (created if missing)")
+    p.add_argument("--out", type=out_dir_arg, required=True, help="output directory (created if missing)")
+    p.add_argument("--force", action="store_true",
+                   help="replace an earlier run's files in DIR (without it, a DIR that holds any of them is refused)")
     p.add_argument("--video", action="store_true", help="also write DIR/episode.mp4 (top view with the trail)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="FIELD=VALUE",
                    help="override an env config field, e.g. --set image_noise_std=4 (repeatable; JSON values)")
@@ -180,19 +183,49 @@ def validate_plugins(command: str, planners: list[str], controller: str | None) 
     """Resolve (import) the planner and controller specs before any episode starts, with the current
     directory importable as ``python -m`` has it. A bad spec is a user error: one line on stderr
     naming the option and the value, then exit status 2."""
-    from stereopath.control.registry import resolve_controller
-    from stereopath.planning.registry import resolve_planner
+    from stereopath.control.registry import controller_accepts_seed, resolve_controller
+    from stereopath.planning.registry import planner_accepts_seed, resolve_planner
     from stereopath.plugins import PluginError, ensure_cwd_importable
 
     ensure_cwd_importable()
-    checks = [(f"--planner{'s' if command == 'bench' else ''}", p, resolve_planner) for p in planners]
+    # (option, spec, resolve, what, method, positional arguments, keywords) of each plug-in, as the agent builds it
+    checks = [(f"--planner{'s' if command == 'bench' else ''}", p, resolve_planner, "planner", "plan", 0,
+               planner_accepts_seed) for p in planners]
     if controller is not None:
-        checks.append(("--controller", controller, resolve_controller))
-    for option, spec, resolve in checks:
+        checks.append(("--controller", controller, resolve_controller, "controller", "step", 2,
+                       controller_accepts_seed))
+    for option, spec, resolve, what, method, n_args, accepts_seed in checks:
         try:
-            resolve(spec)
+            factory = resolve(spec)
+            keywords = {"seed": 0} if accepts_seed(spec) else {}
         except PluginError as err:
             raise UsageError(f"{option}: {err}") from None
+        problem = _factory_problem(factory, what, method, n_args, keywords)
+        if problem:
+            protocol = "planning.problem.Planner" if what == "planner" else "control.protocol.Controller"
+            raise UsageError(f"{option} {spec}: {problem}; a {what} is a class (or factory) with a {method}() "
+                             f"method (see stereopath.{protocol})")
+
+
+def _factory_problem(factory: Any, what: str, method: str, n_args: int, keywords: dict[str, Any]) -> str | None:
+    """Why ``factory`` cannot build a plug-in the way the agent calls it (``n_args`` positional arguments,
+    then ``keywords``), judged without calling it: a class without ``method``, or a signature that does not
+    take the call. None when it looks right or cannot be told (no signature: judged when the episode builds it)."""
+    import inspect
+
+    if inspect.isclass(factory) and not callable(getattr(factory, method, None)):
+        return f"names the class {factory.__name__}, which has no {method}() method"
+    try:
+        sig = inspect.signature(factory)
+    except (TypeError, ValueError):
+        return None
+    try:
+        sig.bind(*([None] * n_args), **keywords)
+    except TypeError as err:
+        name = getattr(factory, "__qualname__", type(factory).__name__)
+        call = ", ".join(["trajectory", "limits"][:n_args] + [f"{k}=..." for k in keywords])
+        return f"{name}{sig} cannot be called as {what}({call}) ({err})"
+    return None
 
 
 #: config fields that are only valid together (checked as one group in the one-field-at-a-time pass)
@@ -240,13 +273,33 @@ def check_overrides(difficulty: str, overrides: dict[str, Any], option: str = "-
         raise UsageError(f"{option} {given}: {err}") from None
 
 
+def check_scene(seed: int, difficulty: str, overrides: dict[str, Any], option: str = "--seed") -> None:
+    """Build the scene ``reset(seed=seed)`` builds (the env's generator on the env's seeding, without
+    PyBullet) and turn a config that cannot give one (no feasible scene in the generator's tries, e.g.
+    default obstacles in a 3 m arena; a heightmap with no route) into a UsageError naming the fields,
+    before any output exists. The env's own episode is unaffected (its generator has its own state)."""
+    from gymnasium.utils import seeding
+
+    from stereopath.envs.config import preset
+    from stereopath.envs.stereo_path_env import UGV_FOOTPRINT_RADIUS_M
+    from stereopath.envs.terrain import InfeasibleScene, generate
+
+    rng, _ = seeding.np_random(int(seed))
+    try:
+        generate(preset(difficulty, **overrides), rng, UGV_FOOTPRINT_RADIUS_M)
+    except (InfeasibleScene, ValueError) as err:
+        raise UsageError(f"{option} {seed}: {err}") from None
+
+
 @user_errors_exit_2("episode")
 def run(args: argparse.Namespace) -> int:
     from stereopath import episode
 
     overrides = terrain_overrides(args, parse_overrides(args.overrides), args.difficulty)
     check_overrides(args.difficulty, overrides)
-    out = prepare_out_dir(args.out, files=OUTPUT_FILES + (("episode.mp4",) if args.video else ()))
+    check_scene(args.seed, args.difficulty, overrides)
+    created = not args.out.exists()
+    out = prepare_out_dir(args.out, files=OUTPUT_FILES + (("episode.mp4",) if args.video else ()), force=args.force)
 
     validate_plugins("episode", [args.planner], args.controller)
 
@@ -257,9 +310,21 @@ def run(args: argparse.Namespace) -> int:
 
     sys.stderr.write(f"episode seed={args.seed} planner={args.planner} controller={args.controller} "
                      f"map={args.map_kind} difficulty={args.difficulty}: perceiving and planning...\n")
-    metrics, rec = episode.run_episode(args.seed, args.planner, args.map_kind, args.difficulty,
-                                       env_kwargs=overrides, video=args.video, progress=progress,
-                                       controller=args.controller)
+    from stereopath.envs.terrain import InfeasibleScene
+    from stereopath.plugins import PluginError
+
+    try:
+        metrics, rec = episode.run_episode(args.seed, args.planner, args.map_kind, args.difficulty,
+                                           env_kwargs=overrides, video=args.video, progress=progress,
+                                           controller=args.controller)
+    except (InfeasibleScene, PluginError) as err:  # the config asks for more than fits, or the plug-in built
+        # something that is not one (judged only when built): a user error, no results
+        sys.stderr.write("\r")
+        if created:
+            with contextlib.suppress(OSError):
+                out.rmdir()  # only if still empty
+        option = f"--seed {args.seed}" if isinstance(err, InfeasibleScene) else "--planner/--controller"
+        raise UsageError(f"{option}: {err}") from None
     sys.stderr.write("\n")
     paths = episode.write_outputs(metrics, rec, out, video=args.video)
     keys = ("success", "reached_goal", "reason", "time_s", "path_length_m", "optimal_length_m", "barn_score",

@@ -24,7 +24,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from stereopath.cli import UsageError, prepare_out_dir, user_errors_exit_2
+from stereopath.cli import UsageError, out_dir_arg, prepare_out_dir, user_errors_exit_2
 
 _UNIT_M = {"m": 1.0, "cm": 0.01, "mm": 0.001}
 #: the files ``perceive`` writes into --out
@@ -50,7 +50,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                    help="KITTI calib.txt: the pair P0/P1 (grey, default) or P2/P3 (colour)")
     p.add_argument("--yaml-translation-unit", default="m", choices=("m", "cm", "mm"),
                    help="OpenCV YAML: the unit of T (that of the calibration target; default m)")
-    p.add_argument("--out", type=Path, required=True, help="output directory (created if missing)")
+    p.add_argument("--out", type=out_dir_arg, required=True, help="output directory (created if missing)")
+    p.add_argument("--force", action="store_true",
+                   help="replace an earlier run's files in DIR (without it, a DIR that holds any of them is refused)")
     p.add_argument("--arena-size", type=float, default=None,
                    help="side [m] of the square area the grids cover, centred at the origin "
                         "(default: the left camera's footprint on the ground)")
@@ -143,22 +145,24 @@ def run(args: argparse.Namespace) -> int:
                                           **perception.PROCESS_TUNING)
     except (ValueError, OSError) as err:  # json.JSONDecodeError is a ValueError
         raise UsageError(str(err)) from None
-    out = prepare_out_dir(args.out, files=OUTPUT_FILES)
+    out = prepare_out_dir(args.out, files=OUTPUT_FILES, force=args.force)
     try:
         scene = perception.perceive(left, right, calib, cfg)
     except (ValueError, OSError) as err:  # e.g. an invalid calibration
         raise UsageError(str(err)) from None
     # finite positive or NaN: the SceneModel's own contract (perception sets non-positive disparities NaN)
-    np.save(out / "disparity.npy", scene.disparity_px.astype(np.float32))
-    np.save(out / "depth.npy", scene.depth_m.astype(np.float32))
-    np.save(out / "confidence.npy", scene.confidence.astype(np.float32))
+    from stereopath import outputs
+
+    outputs.save_npy(out / "disparity.npy", scene.disparity_px.astype(np.float32), root=out)
+    outputs.save_npy(out / "depth.npy", scene.depth_m.astype(np.float32), root=out)
+    outputs.save_npy(out / "confidence.npy", scene.confidence.astype(np.float32), root=out)
     summary = scene.to_json_dict()
     summary["inputs"] = {"left": str(args.left), "right": str(args.right), "calib": str(args.calib),
                          "calib_format": loaded.format, "rectified": loaded.stereo is not None}
     summary["calibration"] = calib  # what perception used (for an OpenCV YAML: the rectified pair's)
     summary["not_found"] = [k for k in ("start", "goal") if summary[k] is None]
-    (out / "scene.json").write_text(json.dumps(summary, indent=2))
-    cv2.imwrite(str(out / "overlay.png"), draw_overlay(left, scene))
+    outputs.write_text(out / "scene.json", json.dumps(summary, indent=2), root=out)
+    outputs.write_image(out / "overlay.png", draw_overlay(left, scene), root=out)
     found = ", ".join(f"{k} {'found' if summary[k] is not None else 'NOT found'}" for k in ("start", "goal"))
     print(f"perceive: {found}; stereo {scene.status['stereo']}; {scene.status['reliability']}; "
           f"{scene.timings_s['total'] * 1000:.0f} ms -> {out}")

@@ -40,6 +40,11 @@ class PluginError(ValueError):
     """A spec that names no factory, or whose module fails to import (one line, names the spec)."""
 
 
+class PluginProtocolError(PluginError, TypeError):
+    """A factory that built an object without the planner's or controller's protocol (a TypeError, as
+    before, and a PluginError, so that the command line reports it as the user's spec, in one line)."""
+
+
 def ensure_cwd_importable() -> str:
     """Put the current directory (absolute) first on ``sys.path``, as ``python -m`` does; returns it."""
     cwd = os.getcwd()

@@ -29,6 +29,7 @@ from scipy import stats
 
 from stereopath.bench import CSV_NAME, Job, read_rows, save_scene, scene_file, settings_slug
 from stereopath.envs.difficulty import DIFFICULTY_FIELDS
+from stereopath.outputs import save_figure, write_text
 
 LEVEL = 0.95  # confidence level of every interval
 N_BOOTSTRAP = 2000
@@ -402,7 +403,7 @@ def plot_ladder(rows: Sequence[dict[str, Any]], spec: dict[str, Any] | None, out
                      fontsize=10)
         fig.tight_layout()
         path = Path(out_dir) / fname
-        fig.savefig(path, dpi=90)
+        save_figure(fig, path, dpi=90)
         plt.close(fig)
         written.append(path)
     return written
@@ -496,7 +497,7 @@ def plot_bars(rows: Sequence[dict[str, Any]], path: Path, title: str) -> Path:
     axes.ravel()[0].legend(fontsize=8)
     fig.suptitle(title)
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
+    save_figure(fig, path, dpi=90)
     plt.close(fig)
     return path
 
@@ -595,7 +596,7 @@ def plot_paths(out_dir: Path, rows: Sequence[dict[str, Any]], difficulty: str, s
                  "true hills green, pits red, boxes blue", fontsize=10)
     fig.subplots_adjust(left=0.01, right=0.99, bottom=0.01, top=0.89, wspace=0.03)
     path = Path(out_dir) / f"paths_{difficulty}_{settings_slug(settings)}_seed{seed}.png"
-    fig.savefig(path, dpi=80)
+    save_figure(fig, path, dpi=80)
     plt.close(fig)
     return path
 
@@ -636,7 +637,7 @@ def plot_robustness(rows: Sequence[dict[str, Any]], spec: dict[str, Any], out_di
             fig.suptitle(f"{difficulty}: robustness to {field} (Wilson 95% bands)")
             fig.tight_layout()
             path = Path(out_dir) / f"robustness_{field}_{difficulty}.png"
-            fig.savefig(path, dpi=90)
+            save_figure(fig, path, dpi=90)
             plt.close(fig)
             written.append(path)
     return written
@@ -670,11 +671,11 @@ def write_report(out_dir: Path | str, figure_seeds: int = 3, paper: bool = False
     spec = read_spec(out)
     written = []
     summary = out / "summary.md"
-    summary.write_text(summary_markdown(rows, spec))
+    write_text(summary, summary_markdown(rows, spec), root=out)
     written.append(summary)
     if paper or any(r["difficulty"] in PAPER_SCENES for r in rows):
         pfile = out / "paper.md"
-        pfile.write_text(paper_markdown(rows))
+        write_text(pfile, paper_markdown(rows), root=out)
         written.append(pfile)
     base = spec.get("base_settings", {})
     sections = sorted({(r["difficulty"], r["settings"]) for r in rows})
