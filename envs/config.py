@@ -35,6 +35,9 @@ DIFFICULTIES = ("easy", "default", "hard", "paper_scene1", "paper_scene2", "pape
 #: million samples (measured: 1449 x 1449 loads, 1460 x 1460 crashes); the config refuses more than
 #: this many (rows x cols) before PyBullet is called.
 MAX_HEIGHTFIELD_SAMPLES = 2_000_000
+#: circumscribed radius of the UGV's footprint [m] (chassis 0.40 x 0.41 m incl. wheels); here, not in the env
+#: module, so that validation can use it (a start must lie outside the goal disc plus this radius)
+UGV_FOOTPRINT_RADIUS_M = 0.29
 #: the terrain families (config field ``terrain``; README "Terrain families")
 TERRAIN_FAMILIES = ("blobs", "natural", "dem", "mixed")
 
@@ -208,6 +211,12 @@ class StereoPathConfig:
     heightmap_datum_m: float | None = None
     heightmap_path: str | None = None  # a heightmap file instead of the heightmap array (same formats as dem_path)
     heightmap_texture_path: str | None = None  # an image file (read by OpenCV) instead of heightmap_texture
+    # metres per unit of a user heightmap's heights (array or file), e.g. per grey level of a 16-bit PNG; integer
+    # heights (PNG, integer .npy/array) need it (refused without: grey levels are not metres); None: float = metres
+    heightmap_scale_m: float | None = None
+    # the value marking missing samples (nodata) in heightmap / heightmap_path / dem_path, in the file's own units;
+    # such samples are refused, as are a GeoTIFF's GDAL_NODATA value and -32768, -32767, -9999 (envs.terrain_dem)
+    heightmap_nodata: float | None = None
 
     # --- UGV --------------------------------------------------------------------------------------
     ugv_max_speed_mps: float = 1.0  # [m/s] linear velocity limit (action saturates here)
@@ -260,10 +269,12 @@ class StereoPathConfig:
         if self.heightmap is not None or self.heightmap_path is not None:
             self._validate_heightmap()
         else:
-            for name in ("heightmap_cell_m", "heightmap_texture", "heightmap_texture_path", "heightmap_datum_m"):
+            for name in ("heightmap_cell_m", "heightmap_texture", "heightmap_texture_path", "heightmap_datum_m",
+                         "heightmap_scale_m") + (() if self.terrain == "dem" else ("heightmap_nodata",)):
                 if getattr(self, name) is not None:
+                    also = " (or dem_path)" if name == "heightmap_nodata" else ""
                     raise ValueError(f"{name} is given but no heightmap: it needs heightmap (an array) or "
-                                     "heightmap_path (a file)")
+                                     f"heightmap_path (a file){also}")
             n = int(round(self.arena_size_m / self.terrain_cell_m)) + 1
             if n * n > MAX_HEIGHTFIELD_SAMPLES:
                 side = (math.isqrt(MAX_HEIGHTFIELD_SAMPLES) - 1) * self.terrain_cell_m
@@ -276,6 +287,12 @@ class StereoPathConfig:
                 raise ValueError(
                     f"start_goal_separation_m={self.start_goal_separation_m} does not fit arena_size_m="
                     f"{self.arena_size_m}: its max must be <= {sep_hi:.3f} (0.9 x the arena's diagonal)")
+            reach = self.goal_radius_m + UGV_FOOTPRINT_RADIUS_M
+            if self.start_goal_separation_m[0] <= reach:  # the UGV would start in the goal and "succeed" at once
+                raise ValueError(
+                    f"start_goal_separation_m={self.start_goal_separation_m}: its min must exceed goal_radius_m + the "
+                    f"UGV's footprint radius ({self.goal_radius_m:g} + {UGV_FOOTPRINT_RADIUS_M} = {reach:.3f} m), or "
+                    f"the start lies in the goal disc; allowed min in ({reach:.3f}, {sep_hi:.3f}]")
         if self.sun_elevation_deg is None and (self.sun_azimuth_deg != 135.0 or self.sun_ambient != 0.45):
             raise ValueError(f"sun_azimuth_deg={self.sun_azimuth_deg} / sun_ambient={self.sun_ambient} need "
                              "sun_elevation_deg (None = flat light, no sun); allowed [5, 90] deg")
@@ -318,12 +335,24 @@ class StereoPathConfig:
         if from_file:  # read (cached) here to check it; the array stays in the file, the config keeps the path
             from stereopath.envs.terrain_dem import load_elevation
 
-            hm = load_elevation(self.heightmap_path, "heightmap_path")  # type: ignore[arg-type]
+            hm = load_elevation(self.heightmap_path, "heightmap_path", self.heightmap_nodata,  # type: ignore[arg-type]
+                                self.heightmap_scale_m, "heightmap_scale_m")
         else:
             hm = self.heightmap
         name = "heightmap_path" if from_file else "heightmap"
-        if not isinstance(hm, np.ndarray) or hm.ndim != 2 or not np.issubdtype(hm.dtype, np.floating):
-            raise ValueError(f"{name} must be a 2-D float numpy array of heights [m]")
+        # one rule for arrays and files: float heights are metres (times heightmap_scale_m if given), integer
+        # ones need heightmap_scale_m; nodata samples are refused
+        numeric = isinstance(hm, np.ndarray) and (np.issubdtype(hm.dtype, np.floating)
+                                                  or np.issubdtype(hm.dtype, np.integer))
+        if not numeric or hm.ndim != 2:
+            raise ValueError(f"{name} must be a 2-D numpy array of heights (float [m], or integer with "
+                             "heightmap_scale_m)")
+        given = hm  # the array as given (kept as the config's copy; the scale applies where it is read)
+        if not from_file:
+            from stereopath.envs.terrain_dem import check_nodata, to_metres
+
+            check_nodata(hm, name, self.heightmap_nodata)
+            hm = to_metres(hm, name, self.heightmap_scale_m, "heightmap_scale_m")
         if hm.shape[0] != hm.shape[1] or hm.shape[0] < 8:
             raise ValueError(f"{name} must be square with sides >= 8 (got shape {hm.shape}); pad it with flat "
                              "ground")
@@ -348,8 +377,14 @@ class StereoPathConfig:
                 f"(datum {datum:.3f} m{' = its median' if self.heightmap_datum_m is None else ''}), within 1 m of "
                 f"the drone (altitude_m={self.altitude_m}): set heightmap_datum_m nearer the map's heights or "
                 "raise altitude_m")
-        if not from_file:
-            copy = np.array(hm, dtype=np.float64, copy=True)
+        reach = self.goal_radius_m + UGV_FOOTPRINT_RADIUS_M
+        if 0.5 * span <= reach:  # start and goal are placed at least half the arena apart
+            raise ValueError(f"goal_radius_m={self.goal_radius_m}: on a heightmap the start may lie half the arena "
+                             f"({0.5 * span:.3f} m) from the goal, inside the goal disc plus the UGV's footprint "
+                             f"({reach:.3f} m); allowed goal_radius_m < {0.5 * span - UGV_FOOTPRINT_RADIUS_M:.3f}")
+        if not from_file:  # float maps as float64 (as before), integer ones as they are (heightmap_scale_m applies)
+            integer = np.issubdtype(given.dtype, np.integer)
+            copy = np.array(given, dtype=given.dtype if integer else np.float64, copy=True)
             copy.setflags(write=False)
             object.__setattr__(self, "heightmap", copy)
         if self.heightmap_texture_path is not None:
@@ -383,7 +418,7 @@ class StereoPathConfig:
                 raise ValueError("dem_path=None: terrain='dem' needs dem_path, a DEM file (.npy, .npz, GeoTIFF/PNG)")
             from stereopath.envs.terrain_dem import MIN_DEM_SIDE, load_elevation
 
-            dem = load_elevation(self.dem_path, "dem_path")
+            dem = load_elevation(self.dem_path, "dem_path", self.heightmap_nodata)
             if min(dem.shape) < MIN_DEM_SIDE or not np.all(np.isfinite(dem)):
                 raise ValueError(f"dem_path={self.dem_path!r}: the DEM must be a 2-D array of finite heights with "
                                  f"sides >= {MIN_DEM_SIDE} (got shape {dem.shape}; fill nodata cells first)")
@@ -503,6 +538,8 @@ FIELD_RULES: dict[str, FieldRule] = {
     "heightmap_datum_m": FieldRule("opt_float", -1e4, 1e4),
     "heightmap_path": FieldRule("path"),
     "heightmap_texture_path": FieldRule("path"),
+    "heightmap_scale_m": FieldRule("opt_float", 0.0, 100.0, lo_open=True),
+    "heightmap_nodata": FieldRule("opt_float", -1e39, 1e39),
     "ugv_max_speed_mps": FieldRule("float", 0.05, 3.0),
     "ugv_max_yaw_rate_radps": FieldRule("float", 0.1, 6.0),
     "ugv_max_accel_mps2": FieldRule("float", 0.05, 10.0),

@@ -16,13 +16,11 @@ from gymnasium import spaces
 from gymnasium.envs.registration import EnvSpec
 
 from stereopath.envs.cameras import PinholeCamera, StereoRig, make_rig, nadir_camera, rotation_xyz
-from stereopath.envs.config import StereoPathConfig, config_from_kwargs
+from stereopath.envs.config import UGV_FOOTPRINT_RADIUS_M, StereoPathConfig, config_from_kwargs
 from stereopath.envs.scoring import Scorer
 from stereopath.envs.sim import BASE_HEIGHT_M, Sim, body_velocity, wheel_targets
 from stereopath.envs.terrain import PIT, Terrain, generate
 
-#: circumscribed radius of the UGV's footprint [m] (chassis 0.40 x 0.41 m incl. wheels)
-UGV_FOOTPRINT_RADIUS_M = 0.29
 TRAPPED_SINK_M = 0.10  # [m] base this far below its resting height on the pit's rim = trapped
 TIPPED_ANGLE_RAD = math.radians(60.0)
 MAX_TIME_S = 1.0e6  # upper bound of the time fields of the observation space
@@ -217,6 +215,12 @@ class StereoPathEnv(gym.Env):
                     raise ValueError(f"options['ugv_pose'] must be finite (x, y, yaw) with |x|, |y| <= {half - 0.3} m")
         terrain = generate(cfg, rng, UGV_FOOTPRINT_RADIUS_M)
         if user_pose is not None:
+            reach = cfg.goal_radius_m + UGV_FOOTPRINT_RADIUS_M  # a start inside it would "succeed" at once
+            gap = math.dist(user_pose[:2], terrain.goal_xy_m)
+            if gap <= reach:
+                raise ValueError(f"options['ugv_pose']={tuple(float(v) for v in user_pose)} is {gap:.3f} m from the "
+                                 f"goal {terrain.goal_xy_m}, inside the goal disc plus the UGV's footprint "
+                                 f"(goal_radius_m + {UGV_FOOTPRINT_RADIUS_M} = {reach:.3f} m); allowed: farther")
             terrain.start_xy_m = (float(user_pose[0]), float(user_pose[1]))
             terrain.start_yaw_rad = float(user_pose[2])
         self._terrain = terrain

@@ -475,9 +475,12 @@ def from_heightmap(cfg: StereoPathConfig, rng: np.random.Generator, footprint_ra
     if cfg.heightmap_path is not None:
         from stereopath.envs.terrain_dem import load_elevation
 
-        raw = load_elevation(cfg.heightmap_path, "heightmap_path")
+        raw = load_elevation(cfg.heightmap_path, "heightmap_path", cfg.heightmap_nodata, cfg.heightmap_scale_m,
+                             "heightmap_scale_m")
     else:
-        raw = np.asarray(cfg.heightmap, dtype=float)
+        from stereopath.envs.terrain_dem import to_metres
+
+        raw = to_metres(np.asarray(cfg.heightmap), "heightmap", cfg.heightmap_scale_m, None)
     datum = float(np.median(raw)) if cfg.heightmap_datum_m is None else float(cfg.heightmap_datum_m)
     hm = raw - datum
     cell = float(cfg.heightmap_cell_m)  # type: ignore[arg-type]

@@ -3,10 +3,18 @@
 ``load_elevation(path, field)`` reads a 2-D height array from ``.npy``, ``.npz`` (its only array, or the
 one named ``path.npz:NAME``; with several and no name, the first in the archive's order) or any image
 OpenCV reads with ``IMREAD_UNCHANGED | IMREAD_ANYDEPTH`` (GeoTIFF, 16-bit PNG, ...; one channel). The
-values are heights as given (a GeoTIFF in metres stays in metres). Files are read once per
-(absolute path, modification time, size) and cached (read-only arrays), so the config's checks and
-every reset of a sweep share one read. A missing, unreadable or non-2-D file raises ``ValueError``
-naming the config field.
+values are heights as given (a GeoTIFF in metres stays in metres) times ``scale_m`` when given. Integer
+samples (an 8- or 16-bit PNG's grey levels, an integer ``.npy``) are not metres: where the caller names
+a scale field (a user heightmap: ``heightmap_scale_m``, metres per level) they need it, or the read is
+refused naming the field (a DEM is rescaled to ``terrain_relief_m`` anyway, so its unit does not matter).
+Missing samples (**nodata**) are refused, naming how many and the value: the value of a GeoTIFF's
+``GDAL_NODATA`` tag (42113, read from the file's first directory; OpenCV does not expose it), the
+``nodata`` argument (config field ``heightmap_nodata``), and the common sentinels
+:data:`NODATA_SENTINELS` (never a real height); StereoPath does not guess heights to fill them. Files are
+read once per (absolute path, modification time, size, nodata, scale) and cached (read-only arrays), so
+the config's checks and every reset of a sweep share one read. A missing, unreadable or non-2-D file
+raises ``ValueError`` naming the config field; what OpenCV and libpng print to stderr while reading
+is captured and folded into that message.
 
 ``generate_dem(cfg, rng, footprint_radius_m)`` builds one scene, every draw from ``rng``:
 
@@ -44,6 +52,7 @@ from __future__ import annotations
 
 import math
 import os
+import struct
 from dataclasses import dataclass
 
 import cv2
@@ -58,8 +67,78 @@ MIN_WINDOW = 8
 #: tries of a whole scene (window + placement) before ``generate_dem`` gives up
 MAX_TRIES = 100
 
-_CACHE: dict[tuple[str, int, int, str], np.ndarray] = {}
+#: heights that mark missing samples in common DEM products (SRTM/GDAL int16, ESRI, float32's lowest), never a
+#: real height; always refused as nodata
+NODATA_SENTINELS = (-32768.0, -32767.0, -9999.0, float(np.finfo(np.float32).min))
+#: the TIFF tag GDAL writes a raster's nodata value in (ASCII)
+GDAL_NODATA_TAG = 42113
+
+_CACHE: dict[tuple[object, ...], np.ndarray] = {}
 _CACHE_MAX = 16
+
+
+def tiff_nodata(path: str) -> float | None:
+    """The nodata value of a (Geo)TIFF's ``GDAL_NODATA`` tag in its first directory, or None (no tag, not
+    a TIFF, or unreadable). Classic and BigTIFF, either byte order."""
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(16)
+            order = {b"II": "<", b"MM": ">"}.get(head[:2])
+            if order is None or len(head) < 8:
+                return None
+            magic = struct.unpack(order + "H", head[2:4])[0]
+            big = magic == 43
+            if magic not in (42, 43):
+                return None
+            offset = struct.unpack(order + "Q", head[8:16])[0] if big else struct.unpack(order + "I", head[4:8])[0]
+            fh.seek(offset)
+            count_fmt, entry_fmt, entry_size, inline = ("Q", "HHQQ", 20, 8) if big else ("H", "HHII", 12, 4)
+            n = struct.unpack(order + count_fmt, fh.read(struct.calcsize(count_fmt)))[0]
+            if n > 4096:
+                return None
+            table = fh.read(n * entry_size)
+            for i in range(n):
+                tag, kind, count, value = struct.unpack(order + entry_fmt, table[i * entry_size:(i + 1) * entry_size])
+                if tag != GDAL_NODATA_TAG or kind != 2:  # 2: ASCII
+                    continue
+                if count <= inline:
+                    raw = table[i * entry_size + entry_size - inline:][:count]
+                else:
+                    fh.seek(value)
+                    raw = fh.read(min(count, 256))
+                text = raw.split(b"\0", 1)[0].decode("ascii", errors="replace").strip()
+                return float(text) if text else None
+    except (OSError, struct.error, ValueError):
+        return None
+    return None
+
+
+def check_nodata(heights: np.ndarray, what: str, nodata: float | None = None, tag: float | None = None) -> None:
+    """ValueError naming ``what`` when ``heights`` holds nodata: samples equal to ``tag`` (a GeoTIFF's
+    GDAL_NODATA), ``nodata`` (field heightmap_nodata) or one of :data:`NODATA_SENTINELS`."""
+    marks = [(v, src) for v, src in ((tag, "the GeoTIFF's GDAL_NODATA tag"), (nodata, "heightmap_nodata"))
+             if v is not None and math.isfinite(v)]
+    marks += [(v, "a common nodata value") for v in NODATA_SENTINELS]
+    if not np.issubdtype(heights.dtype, np.number) or heights.size == 0:
+        return
+    for value, source in marks:
+        n = int(np.count_nonzero(heights == value))
+        if n:
+            raise ValueError(f"{what}: {n} of {heights.size} samples are {value:g} ({source}), i.e. missing "
+                             "heights (nodata), not terrain; fill them in the file first (e.g. with the neighbours' "
+                             "heights): StereoPath does not guess heights")
+
+
+def to_metres(raw: np.ndarray, what: str, scale_m: float | None, scale_field: str | None) -> np.ndarray:
+    """``raw`` heights as a new float64 array [m]: times ``scale_m`` when given. Integer samples need a
+    scale where ``scale_field`` names one (ValueError naming it); a float map is taken as metres."""
+    if np.issubdtype(raw.dtype, np.integer) and scale_field is not None and scale_m is None:
+        raise ValueError(f"{what}: holds integer heights (dtype {raw.dtype}, e.g. a PNG's grey levels), not metres: "
+                         f"give {scale_field}, the metres per level (allowed (0, 100])")
+    out = np.array(raw, dtype=np.float64)
+    if scale_m is not None:
+        out *= float(scale_m)
+    return out
 
 
 def _split_npz_name(path: str) -> tuple[str, str | None]:
@@ -69,14 +148,18 @@ def _split_npz_name(path: str) -> tuple[str, str | None]:
     return path, None
 
 
-def _read(path: str, field: str, texture: bool) -> np.ndarray:
+def _read(path: str, field: str, texture: bool, nodata: float | None = None, scale_m: float | None = None,
+          scale_field: str | None = None) -> np.ndarray:
+    from stereopath.outputs import captured_stderr, with_captured
+
     file_path, npz_name = _split_npz_name(path)
     p = os.path.abspath(os.path.expanduser(file_path))
     try:
         st = os.stat(p)
     except OSError as err:
         raise ValueError(f"{field}={path!r}: cannot read the file ({err.strerror or err})") from None
-    key = (p + (":" + npz_name if npz_name else ""), st.st_mtime_ns, st.st_size, "tex" if texture else "h")
+    key = (p + (":" + npz_name if npz_name else ""), st.st_mtime_ns, st.st_size, "tex" if texture else "h",
+           nodata, scale_m, scale_field)
     hit = _CACHE.get(key)
     if hit is not None:
         return hit
@@ -101,12 +184,13 @@ def _read(path: str, field: str, texture: bool) -> np.ndarray:
         level = cv2.utils.logging.getLogLevel()  # GeoTIFF tags libtiff does not know are warnings, not errors
         cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_ERROR)
         try:
-            img = cv2.imread(p, flags)
+            with captured_stderr() as said:  # libpng's and libtiff's own lines: folded into the message
+                img = cv2.imread(p, flags)
         finally:
             cv2.utils.logging.setLogLevel(level)
         if img is None:
             what = "an image OpenCV reads" if texture else ".npy, .npz or an image OpenCV reads (GeoTIFF, PNG)"
-            raise ValueError(f"{field}={path!r}: OpenCV cannot read the file; allowed: {what}")
+            raise ValueError(with_captured(f"{field}={path!r}: OpenCV cannot read the file; allowed: {what}", said))
         arr = cv2.cvtColor(img, cv2.COLOR_BGR2RGB) if texture else img
     if texture:
         arr = np.ascontiguousarray(arr, dtype=np.uint8)
@@ -115,7 +199,9 @@ def _read(path: str, field: str, texture: bool) -> np.ndarray:
         if arr.ndim != 2 or not numeric:
             raise ValueError(f"{field}={path!r}: must hold one 2-D array of heights (got shape {arr.shape}, dtype "
                              f"{arr.dtype}; an image must have one channel)")
-        arr = np.array(arr, dtype=np.float64)
+        tag = tiff_nodata(p) if ext in (".tif", ".tiff") else None
+        check_nodata(arr, f"{field}={path!r}", nodata, tag)
+        arr = to_metres(arr, f"{field}={path!r}", scale_m, scale_field)
     arr.setflags(write=False)
     if len(_CACHE) >= _CACHE_MAX:
         _CACHE.pop(next(iter(_CACHE)))
@@ -123,9 +209,14 @@ def _read(path: str, field: str, texture: bool) -> np.ndarray:
     return arr
 
 
-def load_elevation(path: str, field: str = "dem_path") -> np.ndarray:
-    """A read-only float64 (rows, cols) height array from ``path`` (see the module doc); cached."""
-    return _read(path, field, texture=False)
+def load_elevation(path: str, field: str = "dem_path", nodata: float | None = None, scale_m: float | None = None,
+                   scale_field: str | None = None) -> np.ndarray:
+    """A read-only float64 (rows, cols) height array [m] from ``path`` (see the module doc); cached.
+
+    ``nodata``: a value that marks missing samples (refused, as the GeoTIFF tag's and the sentinels);
+    ``scale_m``: metres per unit of the file's heights; ``scale_field``: the config field of the scale,
+    which integer samples then need (None: integers are taken as they are, a DEM's case)."""
+    return _read(path, field, False, nodata, scale_m, scale_field)
 
 
 def load_texture(path: str, field: str = "heightmap_texture_path") -> np.ndarray:
@@ -204,7 +295,7 @@ def generate_dem(cfg: StereoPathConfig, rng: np.random.Generator, footprint_radi
     """A feasible scene cut from the DEM ``cfg.dem_path`` (see the module doc)."""
     from stereopath.envs.terrain_natural import place_scene
 
-    dem = load_elevation(cfg.dem_path, "dem_path")  # type: ignore[arg-type]
+    dem = load_elevation(cfg.dem_path, "dem_path", cfg.heightmap_nodata)  # type: ignore[arg-type]
     n = int(round(cfg.arena_size_m / cfg.terrain_cell_m)) + 1
     for _ in range(MAX_TRIES):
         heights, _win = dem_heights(dem, rng, n, _uniform(rng, cfg.terrain_relief_m), cfg.dem_window_samples)

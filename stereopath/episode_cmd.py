@@ -7,6 +7,7 @@ import contextlib
 import dataclasses
 import difflib
 import json
+import math
 import sys
 from pathlib import Path
 from typing import Any
@@ -90,7 +91,7 @@ def terrain_overrides(args: argparse.Namespace, overrides: dict[str, Any], diffi
     """
     import numpy as np
 
-    from stereopath.envs.config import preset
+    from stereopath.envs.config import FIELD_RULES, preset
     from stereopath.envs.stereo_path_env import UGV_FOOTPRINT_RADIUS_M
     from stereopath.envs.terrain import from_heightmap
     from stereopath.envs.terrain_dem import load_elevation, load_texture
@@ -117,24 +118,51 @@ def terrain_overrides(args: argparse.Namespace, overrides: dict[str, Any], diffi
                 raise UsageError(f"{option}: needs --heightmap FILE")
     else:
         path = str(heightmap.expanduser().resolve())
-        hm = read(load_elevation, path, "--heightmap")
+
+        def number(field: str) -> float | None:  # a --set value the read needs (a bad one: the config names it)
+            v = out.get(field)
+            return float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else None
+
+        hm = read(lambda p, o: load_elevation(p, o, number("heightmap_nodata"), number("heightmap_scale_m"),
+                                              "heightmap_scale_m"), path, "--heightmap")
         put("--heightmap", "heightmap_path", path)
         side = hm.shape[0]
+        if hm.shape[0] != hm.shape[1] or side < 8:  # before a cell size is derived from it (and blamed)
+            which = "" if ":" not in str(heightmap) and not path.lower().endswith(".npz") else \
+                " (of an .npz: its first array, or FILE.npz:NAME)"
+            raise UsageError(f"--heightmap {heightmap}: the heights are {hm.shape[0]} x {hm.shape[1]}{which}; a "
+                             "heightmap is square with sides >= 8 samples")
+        lo, hi = FIELD_RULES["heightmap_cell_m"].bounds(preset(difficulty))
+        arena_lo, arena_hi = FIELD_RULES["arena_size_m"].bounds(preset(difficulty))
         if args.heightmap_cell_m is not None:
-            put("--heightmap-cell-m", "heightmap_cell_m", float(args.heightmap_cell_m))
-            out.setdefault("arena_size_m", float((side - 1) * args.heightmap_cell_m))
+            cell = float(args.heightmap_cell_m)
+            if not (math.isfinite(cell) and lo <= cell <= hi):
+                raise UsageError(f"--heightmap-cell-m {args.heightmap_cell_m}: out of range; allowed [{lo:g}, {hi:g}] "
+                                 "m (config field heightmap_cell_m)")
+            put("--heightmap-cell-m", "heightmap_cell_m", cell)
+            if "arena_size_m" not in out:
+                span = (side - 1) * cell
+                if not arena_lo <= span <= arena_hi:
+                    raise UsageError(f"--heightmap-cell-m {cell:g}: the heightmap's {side} samples a side then span "
+                                     f"{span:g} m, but the arena (arena_size_m) allows [{arena_lo:g}, {arena_hi:g}] m")
+                out["arena_size_m"] = float(span)
         elif "heightmap_cell_m" not in out:
             try:
                 arena = float(out.get("arena_size_m", preset(difficulty).arena_size_m))
             except (TypeError, ValueError) as err:
                 raise UsageError(f"--set arena_size_m: {err}") from None
-            out["heightmap_cell_m"] = arena / max(side - 1, 1)
+            cell = arena / max(side - 1, 1)
+            if not lo <= cell <= hi:
+                raise UsageError(f"--heightmap {heightmap}: {side} samples a side over the arena of {arena:g} m "
+                                 f"(arena_size_m) make cells of {cell:g} m; allowed [{lo:g}, {hi:g}] m: give "
+                                 "--heightmap-cell-m M, or --set arena_size_m")
+            out["heightmap_cell_m"] = cell
         if args.heightmap_texture is not None:
             tex = str(args.heightmap_texture.expanduser().resolve())
             read(load_texture, tex, "--heightmap-texture")
             put("--heightmap-texture", "heightmap_texture_path", tex)
         keys = ("heightmap_path", "heightmap_cell_m", "arena_size_m", "heightmap_texture_path", "heightmap_datum_m",
-                "altitude_m")
+                "altitude_m", "heightmap_scale_m", "heightmap_nodata", "goal_radius_m")
         try:  # the map against the arena and the drone, and a route on it: one line naming the option
             cfg = preset(difficulty, **{k: out[k] for k in keys if k in out})
             from_heightmap(cfg, np.random.default_rng(0), UGV_FOOTPRINT_RADIUS_M)
@@ -142,7 +170,9 @@ def terrain_overrides(args: argparse.Namespace, overrides: dict[str, Any], diffi
             raise UsageError(f"--heightmap {heightmap}: {err}") from None
     if args.dem is not None:
         dem = str(args.dem.expanduser().resolve())
-        read(load_elevation, dem, "--dem")
+        nodata = out.get("heightmap_nodata")
+        nodata = float(nodata) if isinstance(nodata, (int, float)) and not isinstance(nodata, bool) else None
+        read(lambda p, o: load_elevation(p, o, nodata), dem, "--dem")
         put("--dem", "dem_path", dem)
         if args.terrain not in (None, "dem"):
             raise UsageError(f"--dem: goes with --terrain dem, not --terrain {args.terrain}")
