@@ -9,7 +9,10 @@ The calibration is a plain dict (the env's ``info["calibration"]`` or the CLI's 
 ``fx, fy, cx, cy`` (or ``K``), ``baseline_m`` and optionally ``image_size`` (W, H),
 ``camera_height_m``, ``left_pose`` (4x4 camera-to-world) and a disparity range
 (``min_disparity``, ``num_disparities``) and ``doffs_px``. Without ``left_pose`` the left camera is taken
-to look straight down from (-B/2, 0, camera_height_m), the env's rig.
+to look straight down from (-B/2, 0, camera_height_m), the env's rig. ``right_pose`` (the env's dict has
+it) is accepted and not read: the rectified model puts the right camera at +baseline. Any other key is
+refused, naming it (a misspelt ``baselin_m`` would otherwise be ignored), and so is a ``K`` given with
+fx, fy, cx, cy that it contradicts (or a ``K`` with skew or a last row other than 0 0 1).
 
 ``doffs_px`` is Middlebury's principal-point offset cx_right - cx_left of the rectified pair (0 when
 both share one principal point, as in the env, KITTI and OpenCV's ``CALIB_ZERO_DISPARITY``):
@@ -25,6 +28,10 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+
+#: the keys a calibration dict may have (:meth:`StereoCalibration.from_dict` refuses others)
+CALIBRATION_KEYS = ("fx", "fy", "cx", "cy", "K", "baseline_m", "image_size", "camera_height_m", "left_pose",
+                    "right_pose", "min_disparity", "num_disparities", "doffs_px")
 
 #: camera-to-world rotation of a camera looking straight down with the image top towards +y
 R_WORLD_FROM_NADIR = np.array([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]])
@@ -64,6 +71,10 @@ def _is_int(value: Any) -> bool:
     return isinstance(value, (float, np.floating)) and math.isfinite(value) and float(value).is_integer()
 
 
+def _is_number(value: Any) -> bool:
+    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
+
+
 def _matrix(cal: Mapping[str, Any], key: str) -> np.ndarray:
     try:
         return np.asarray(cal[key], dtype=float)
@@ -91,11 +102,28 @@ class StereoCalibration:
     def from_dict(cls, cal: Mapping[str, Any]) -> StereoCalibration:
         if not isinstance(cal, Mapping):
             raise ValueError(f"calibration must be a dict, got {type(cal).__name__}")
-        if "K" in cal and not all(k in cal for k in ("fx", "fy", "cx", "cy")):
+        unknown = [key for key in cal if key not in CALIBRATION_KEYS]
+        if unknown:
+            import difflib
+
+            close = difflib.get_close_matches(str(unknown[0]), CALIBRATION_KEYS, n=1)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            raise ValueError(f"calibration key {unknown[0]!r} is not one the calibration reads{hint}; allowed: "
+                             + ", ".join(CALIBRATION_KEYS))
+        if "K" in cal:
             k = _matrix(cal, "K")
             if k.shape != (3, 3) or not np.all(np.isfinite(k)):
                 raise ValueError(f"calibration 'K' must be a finite 3x3 matrix, got shape {k.shape}")
-            cal = {**cal, "fx": k[0, 0], "fy": k[1, 1], "cx": k[0, 2], "cy": k[1, 2]}
+            if k[0, 1] != 0.0 or k[1, 0] != 0.0 or not np.array_equal(k[2], [0.0, 0.0, 1.0]):
+                raise ValueError(f"calibration 'K'={k.tolist()}: must be [[fx, 0, cx], [0, fy, cy], [0, 0, 1]] "
+                                 "(no skew)")
+            from_k = {"fx": k[0, 0], "fy": k[1, 1], "cx": k[0, 2], "cy": k[1, 2]}
+            for key, value in from_k.items():  # given twice: they must agree (to rounding)
+                if key in cal and _is_number(cal[key]) and not math.isclose(float(cal[key]), float(value),
+                                                                            rel_tol=1e-9, abs_tol=1e-9):
+                    raise ValueError(f"calibration {key!r}={cal[key]!r} contradicts 'K' (which has {key} = "
+                                     f"{float(value)!r}); give one of them, or both alike")
+            cal = {**from_k, **cal}
         missing = [k for k in ("fx", "fy", "cx", "cy", "baseline_m") if k not in cal]
         if missing:
             raise ValueError(f"calibration lacks {missing} (needs fx, fy, cx, cy or K, and baseline_m)")
