@@ -329,6 +329,11 @@ def _build(args: argparse.Namespace, parser: argparse.ArgumentParser) -> dict[st
         if n_jobs > bench.MAX_JOBS:
             parser.error(f"the sweep has {n_jobs} or more episodes (planners x maps x seeds x difficulties x "
                          f"settings); at most {bench.MAX_JOBS} in one command (run it in parts into the same --out)")
+        if args.episode_fn is None:  # a config that yields no scene at all: one line now, not N error rows
+            from stereopath.episode_cmd import check_scene
+
+            for s in {json.dumps(v, sort_keys=True, default=str): v for v in variants}.values():
+                check_scene(seeds[0], difficulty, s, "--seeds: seed")
         d_jobs = bench.make_jobs(planners, maps, seeds, [difficulty], variants, controller=args.controller)
         all_settings.update(j.settings for j in d_jobs)
         jobs += d_jobs

@@ -65,14 +65,19 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 def _read_rgb(path: Path) -> np.ndarray:
     """The image at ``path`` as RGB; ValueError naming the file if it cannot be read or decoded.
-    (Read as bytes and decoded, so that OpenCV logs no warning line of its own.)"""
+    (Read as bytes and decoded, so that OpenCV logs no warning line of its own; what libpng or libjpeg
+    print to stderr is captured and folded into the message.)"""
+    from stereopath.outputs import captured_stderr, with_captured
+
     try:
         data = np.fromfile(str(path), dtype=np.uint8)
     except OSError as err:
         raise ValueError(f"cannot read image {path}: {err.strerror or err}") from None
-    img = cv2.imdecode(data, cv2.IMREAD_COLOR) if data.size else None
+    with captured_stderr() as said:
+        img = cv2.imdecode(data, cv2.IMREAD_COLOR) if data.size else None
     if img is None:
-        raise ValueError(f"cannot read image {path}: not an image OpenCV decodes (PNG, JPEG, ...)")
+        raise ValueError(with_captured(f"cannot read image {path}: not an image OpenCV decodes (PNG, JPEG, ...)",
+                                       said))
     return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
 
 

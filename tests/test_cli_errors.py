@@ -43,10 +43,40 @@ def files(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> dict[str, str]:
                                          '"camera_height_m": 10}')
     (tmp_path / "a_file").write_text("not a directory")
     (tmp_path / "garbage.png").write_bytes(b"not a PNG")
+    # issue 26: outputs
+    outside = tmp_path / "outside"
+    outside.mkdir()
+    (outside / "precious.txt").write_text("must survive")
+    (tmp_path / "linked_out").symlink_to(outside, target_is_directory=True)  # --out itself a link
+    trap = tmp_path / "trap"
+    (trap / "paths").mkdir(parents=True)
+    (trap / "metrics.json").symlink_to(outside / "precious.txt")  # a result name leading outside
+    (trap / "episodes.csv").symlink_to(outside / "precious.txt")
+    (trap / "paths" / "default").symlink_to(outside, target_is_directory=True)  # deeper, for bench
+    done = tmp_path / "done"
+    done.mkdir()
+    for name in ("metrics.json", "scene.json"):  # an earlier run's results
+        (done / name).write_text("{}")
+    # issue 26: inputs
+    np.savez(tmp_path / "small_first.npz", a=np.zeros((3, 3)), b=np.zeros((65, 65)))
+    cv2.imwrite(str(tmp_path / "h16.png"), np.full((65, 65), 1000, np.uint16))
+    nod = np.zeros((65, 65), np.float32)
+    nod[5, 7] = -32768.0
+    np.save(tmp_path / "nodata.npy", nod)
+    png = bytearray((tmp_path / "left.png").read_bytes())
+    png[40] ^= 0xFF  # a broken chunk: libpng prints its own "libpng error" line
+    (tmp_path / "broken.png").write_bytes(bytes(png))
+    (tmp_path / "typo.json").write_text('{"fx": 80, "fy": 80, "cx": 40, "cy": 32, "baselin_m": 0.2}')
+    (tmp_path / "k_vs_cx.json").write_text('{"fx": 80, "fy": 80, "cx": 40, "cy": 32, "baseline_m": 0.2, '
+                                           '"K": [[80, 0, 41], [0, 80, 32], [0, 0, 1]]}')
     return {"DIR": str(tmp_path / "out"), "FILE": str(tmp_path / "a_file"), "UNDER_FILE": str(tmp_path / "a_file/x"),
             "L": str(tmp_path / "left.png"), "R": str(tmp_path / "right.png"), "CAL": str(tmp_path / "calib.json"),
             "MISSING": str(tmp_path / "missing.png"), "TMP": str(tmp_path),
-            "GARBAGE": str(tmp_path / "garbage.png")}
+            "GARBAGE": str(tmp_path / "garbage.png"), "LINKED": str(tmp_path / "linked_out"), "TRAP": str(trap),
+            "DONE": str(done), "LONG": str(tmp_path / ("x" * 300)), "NPZ3": str(tmp_path / "small_first.npz"),
+            "NPZ": str(tmp_path / "small_first.npz") + ":b", "H16": str(tmp_path / "h16.png"),
+            "NODATA": str(tmp_path / "nodata.npy"), "BROKEN": str(tmp_path / "broken.png"),
+            "TYPO": str(tmp_path / "typo.json"), "KCX": str(tmp_path / "k_vs_cx.json")}
 
 
 EP = ["episode", "--seed", "0"]
@@ -98,7 +128,53 @@ CASES: list[tuple[list[str], list[str]]] = [
     (["bench", "--report-only", "--out", "{TMP}/nothing_here"], ["{TMP}/nothing_here"]),
     # the command itself
     (["nope"], ["nope", "episode"]),
+    # issue 26, outputs: never lost or misplaced
+    ([*EP, "--out", ""], ["--out", "empty path"]),
+    ([*PC, "--out", ""], ["--out", "empty path"]),
+    ([*BE, "--out", ""], ["--out", "empty path"]),
+    ([*EP, "--out", "{LONG}"], ["--out", "300 bytes", "255"]),
+    ([*PC, "--out", "{LONG}/x"], ["--out", "300 bytes", "255"]),
+    ([*BE, "--out", "{LONG}"], ["--out", "300 bytes", "255"]),
+    ([*EP, "--out", "{LINKED}"], ["{LINKED}", "symbolic link"]),
+    ([*BE, "--out", "{LINKED}"], ["{LINKED}", "symbolic link"]),
+    ([*EP, "--out", "{TRAP}"], ["{TRAP}", "symbolic link", "outside"]),
+    ([*PC, "--out", "{TRAP}"], ["{TRAP}", "symbolic link", "outside"]),
+    ([*BE, "--out", "{TRAP}"], ["{TRAP}", "symbolic link", "outside"]),
+    ([*EP, "--out", "{DONE}"], ["{DONE}", "metrics.json", "--force"]),
+    ([*PC, "--out", "{DONE}"], ["{DONE}", "scene.json", "--force"]),
+    # issue 26, no silent surprises
+    ([*BE0, "--seeds", "", "--out", "{DIR}"], ["--seeds", "no seed"]),
+    ([*BE, "--planners", "", "--out", "{DIR}"], ["--planners", "no planner"]),
+    ([*BE, "--maps", "", "--out", "{DIR}"], ["--maps", "none given"]),
+    ([*BE, "--difficulty", "", "--out", "{DIR}"], ["--difficulty", "none given"]),
+    ([*BE, "--sweep-param", "image_noise_std=0,4", "--sweep-param", "image_noise_std=8", "--out", "{DIR}"],
+     ["--sweep-param image_noise_std", "twice"]),
+    ([*BE, "--robustness", "--sweep-param", "image_noise_std=1", "--out", "{DIR}"],
+     ["--sweep-param image_noise_std", "--robustness"]),
+    ([*EP, "--set", "goal_radius_m=1.5", "--set", "start_goal_separation_m=[1,1.2]", "--out", "{DIR}"],
+     ["start_goal_separation_m", "goal_radius_m", "1.790"]),
+    ([*EP, "--heightmap", "{H16}", "--out", "{DIR}"], ["heightmap_scale_m", "uint16"]),
+    ([*BE, "--heightmap", "{H16}", "--out", "{DIR}"], ["heightmap_scale_m", "uint16"]),
+    ([*EP, "--heightmap", "{NODATA}", "--out", "{DIR}"], ["nodata", "-32768", "1 of 4225"]),
+    ([*EP, "--dem", "{NODATA}", "--out", "{DIR}"], ["--dem", "nodata", "-32768"]),
+    ([*PC[:4], "{TYPO}", "--out", "{DIR}"], ["baselin_m", "baseline_m"]),
+    ([*PC[:4], "{KCX}", "--out", "{DIR}"], ["'cx'", "contradicts", "'K'"]),
+    # issue 26, no tracebacks for user errors
+    ([*EP, "--set", "arena_size_m=3", "--set", "start_goal_separation_m=[1.5,2.5]", "--out", "{DIR}"],
+     ["--seed 0", "no feasible scene", "arena_size_m=3"]),
+    (["bench", "--planners", "astar", "--maps", "stereo", "--workers", "0", "--quiet", "--seeds", "0",
+      "--set", "arena_size_m=3", "--set", "start_goal_separation_m=[1.5,2.5]", "--out", "{DIR}"],
+     ["no feasible scene", "arena_size_m=3"]),
+    ([*EP, "--planner", "os:system", "--out", "{DIR}"], ["--planner os:system", "planner()"]),
+    ([*EP, "--controller", "os:system", "--out", "{DIR}"], ["--controller os:system", "controller(trajectory"]),
+    (["bench", "--planners", "astar,os:system", "--workers", "0", "--out", "{DIR}"], ["--planners os:system"]),
+    ([*EP, "--heightmap", "{NPZ3}", "--out", "{DIR}"], ["3 x 3", "first array", "sides >= 8"]),
+    ([*EP, "--heightmap", "{NPZ}", "--heightmap-cell-m", "0", "--out", "{DIR}"],
+     ["--heightmap-cell-m 0", "[0.02, 0.25]", "heightmap_cell_m"]),
+    ([*EP, "--heightmap", "{BROKEN}", "--out", "{DIR}"], ["{BROKEN}", "library said: libpng error"]),
+    (["perceive", "{BROKEN}", "{R}", "--calib", "{CAL}", "--out", "{DIR}"], ["{BROKEN}", "libpng error"]),
 ]
+
 
 
 def _fill(argv: list[str], files: dict[str, str]) -> list[str]:
@@ -107,12 +183,12 @@ def _fill(argv: list[str], files: dict[str, str]) -> list[str]:
 
 @pytest.mark.parametrize(("argv", "expect"), CASES, ids=[" ".join(c[0]) for c in CASES])
 def test_user_error_exits_2_with_one_line(argv: list[str], expect: list[str], files: dict[str, str],
-                                          capsys: pytest.CaptureFixture) -> None:
+                                          capfd: pytest.CaptureFixture) -> None:
     try:
         code = main(_fill(argv, files))
     except SystemExit as exc:
         code = exc.code
-    captured = capsys.readouterr()
+    captured = capfd.readouterr()  # fd level: a C library's own stderr line would show
     err = captured.err
     assert code == 2, err
     lines = err.strip("\n").splitlines()
@@ -120,9 +196,15 @@ def test_user_error_exits_2_with_one_line(argv: list[str], expect: list[str], fi
     assert "Traceback" not in err
     for text in _fill(expect, files):
         assert text in lines[0], (text, lines[0])
-    # no results were written, nothing was run
+    if "{NPZ3}" in argv:
+        assert "heightmap_cell_m=5.0" not in lines[0]  # the .npz's 3 x 3 array is blamed, not a derived cell
+    if "--heightmap-cell-m" in argv:
+        assert "arena_size_m" not in lines[0]  # the option is blamed, not the arena derived from it
+    # no results were written, nothing was run, nothing outside --out was touched
     assert not (Path(files["DIR"]) / bench.CSV_NAME).exists()
     assert not (Path(files["DIR"]) / "metrics.json").exists()
+    assert (Path(files["TMP"]) / "outside" / "precious.txt").read_text() == "must survive"
+    assert sorted(p.name for p in (Path(files["TMP"]) / "outside").iterdir()) == ["precious.txt"]
 
 
 @pytest.mark.parametrize("argv", [[*EP, "--set", "foo=1", "--out", "{DIR}"],
