@@ -236,3 +236,30 @@ def test_set_fields_that_need_each_other_pass_together_and_a_bad_one_is_named() 
         check_overrides("default", {"image_height_px": 1600})
     with pytest.raises(UsageError, match="^--set image_width_px: image_width_px=-3 is out of range"):
         check_overrides("default", {"image_width_px": -3, "image_height_px": 1600})
+
+
+def test_a_closed_stdout_ends_every_subcommand_quietly(files: dict[str, str]) -> None:
+    """``stereopath ... | head -1`` with the reader gone before the first line: no traceback, exit status
+    141 (128 + SIGPIPE; --help: 0, argparse's own way), and (bench) the results written all the same. The subcommands run in
+    parallel subprocesses whose stdout pipe is closed at once."""
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(TESTS_DIR), os.environ.get("PYTHONPATH", "")])}
+    out = Path(files["TMP"]) / "piped"
+    commands = [["episode", "--help"], ["perceive", "--help"], ["bench", "--help"],
+                [*BE, "--out", str(out)]]
+    procs = []
+    for argv in commands:
+        p = subprocess.Popen([sys.executable, "-m", "stereopath.cli", *argv], env=env, stdout=subprocess.PIPE,
+                             stderr=subprocess.PIPE, text=True)
+        p.stdout.close()  # the reader is gone
+        procs.append(p)
+    for argv, p in zip(commands, procs, strict=True):
+        err = p.stderr.read()
+        p.wait(timeout=120)
+        p.stderr.close()
+        assert "Traceback" not in err and "BrokenPipe" not in err, (argv, err)
+        if "--help" in argv:  # argparse drops a failed write of its help text: status 0
+            assert p.returncode == 0 and err == "", (argv, p.returncode, err)
+        else:
+            assert p.returncode == 141, (argv, p.returncode, err)
+            assert "error" not in err, err  # bench's own progress lines only
+    assert (out / bench.CSV_NAME).is_file() and (out / "summary.md").is_file()
