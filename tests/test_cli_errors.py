@@ -240,8 +240,8 @@ def test_set_fields_that_need_each_other_pass_together_and_a_bad_one_is_named() 
 
 def test_a_closed_stdout_ends_every_subcommand_quietly(files: dict[str, str]) -> None:
     """``stereopath ... | head -1`` with the reader gone before the first line: no traceback, exit status
-    141 (128 + SIGPIPE; --help: 0, argparse's own way), and (bench) the results written all the same. The subcommands run in
-    parallel subprocesses whose stdout pipe is closed at once."""
+    141 (128 + SIGPIPE; --help: 0, argparse's own way), and (bench) the results written all the same. The
+    subcommands run in parallel subprocesses whose stdout pipe is closed at once."""
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(TESTS_DIR), os.environ.get("PYTHONPATH", "")])}
     out = Path(files["TMP"]) / "piped"
     commands = [["episode", "--help"], ["perceive", "--help"], ["bench", "--help"],
