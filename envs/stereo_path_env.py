@@ -218,8 +218,10 @@ class StereoPathEnv(gym.Env):
             reach = cfg.goal_radius_m + UGV_FOOTPRINT_RADIUS_M  # a start inside it would "succeed" at once
             gap = math.dist(user_pose[:2], terrain.goal_xy_m)
             if gap <= reach:
-                raise ValueError(f"options['ugv_pose']={tuple(float(v) for v in user_pose)} is {gap:.3f} m from the "
-                                 f"goal {terrain.goal_xy_m}, inside the goal disc plus the UGV's footprint "
+                pose_text = ", ".join(f"{v:.3f}" for v in user_pose)
+                goal_text = ", ".join(f"{v:.3f}" for v in terrain.goal_xy_m)
+                raise ValueError(f"options['ugv_pose']=({pose_text}) is {gap:.3f} m from the goal ({goal_text}), "
+                                 "inside the goal disc plus the UGV's footprint "
                                  f"(goal_radius_m + {UGV_FOOTPRINT_RADIUS_M} = {reach:.3f} m); allowed: farther")
             terrain.start_xy_m = (float(user_pose[0]), float(user_pose[1]))
             terrain.start_yaw_rad = float(user_pose[2])
