@@ -93,7 +93,8 @@ class StereoPathEnv(gym.Env):
     of an earlier episode survives.
 
     **Reset options**: ``{"ugv_pose": (x, y, yaw)}`` puts the UGV there instead of the generated start
-    (scripted scenarios and tests; the generator's feasibility guarantee then no longer applies).
+    (scripted scenarios and tests; the generator's feasibility guarantee then no longer applies); a pose
+    within ``goal_radius_m`` + the footprint radius of the goal is refused (ValueError).
 
     **Ground truth** for evaluation code and tests: ``env.unwrapped.ground_truth()``.
 

@@ -40,7 +40,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--map", dest="map_kind", default="stereo", choices=("stereo", "image"),
                    help="stereo = depth-aware traversability map; image = the paper's depth-blind single-image map")
     p.add_argument("--difficulty", default="default", choices=DIFFICULTIES, help="scene preset")
-    p.add_argument("--out", type=out_dir_arg, required=True, help="output directory (created if missing)")
+    p.add_argument("--out", type=out_dir_arg, required=True,
+                   help="output directory (created if missing; one holding an earlier run's files needs --force)")
     p.add_argument("--force", action="store_true",
                    help="replace an earlier run's files in DIR (without it, a DIR that holds any of them is refused)")
     p.add_argument("--video", action="store_true", help="also write DIR/episode.mp4 (top view with the trail)")
@@ -55,7 +56,9 @@ def add_terrain_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--heightmap", type=Path, default=None, metavar="FILE",
                    help="drive on this heightmap instead of a generated scene: .npy, .npz (first array, or "
                    "FILE.npz:NAME), or a one-channel GeoTIFF/PNG OpenCV reads; heights [m] relative to the map's "
-                   "median (or --set heightmap_datum_m=Z); config field heightmap_path")
+                   "median (or --set heightmap_datum_m=Z); integer heights (8/16-bit PNG grey levels) need --set "
+                   "heightmap_scale_m=M (metres per level); nodata samples (the GeoTIFF's tag, --set "
+                   "heightmap_nodata=V, -32768, -9999) are refused; config field heightmap_path")
     p.add_argument("--heightmap-cell-m", type=float, default=None, metavar="M",
                    help="the heightmap's cell size [m] (default: the arena, arena_size_m, over its side - 1; given, "
                    "the arena becomes (side - 1) x M unless --set arena_size_m is given)")

@@ -50,7 +50,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                    help="KITTI calib.txt: the pair P0/P1 (grey, default) or P2/P3 (colour)")
     p.add_argument("--yaml-translation-unit", default="m", choices=("m", "cm", "mm"),
                    help="OpenCV YAML: the unit of T (that of the calibration target; default m)")
-    p.add_argument("--out", type=out_dir_arg, required=True, help="output directory (created if missing)")
+    p.add_argument("--out", type=out_dir_arg, required=True,
+                   help="output directory (created if missing; one holding an earlier run's files needs --force)")
     p.add_argument("--force", action="store_true",
                    help="replace an earlier run's files in DIR (without it, a DIR that holds any of them is refused)")
     p.add_argument("--arena-size", type=float, default=None,
