@@ -312,7 +312,7 @@ def test_heightmap_is_validated_and_copied_at_construction():
     env.close()
     bad = [(dict(heightmap=np.full((41, 41), np.nan)), "finite"),
            (dict(heightmap=np.zeros((41, 40))), "square"),
-           (dict(heightmap=np.zeros((41, 41), np.int64)), "float"),
+           (dict(heightmap=np.zeros((41, 41), np.int64)), "heightmap_scale_m"),  # integers need a scale (issue 26)
            (dict(heightmap=np.zeros(41)), "2-D"),
            (dict(heightmap=np.zeros((41, 41)), arena_size_m=10.0), r"spans 4\.000 m.*arena_size_m=4")]
     for kw, what in bad:

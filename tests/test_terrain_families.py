@@ -516,7 +516,7 @@ def map_files(tmp_path: Path) -> dict[str, Path]:
     np.savez(files["npz"], heights=h)
     cv2.imwrite(str(files["tif"]), h.astype(np.float32))
     png = np.zeros((161, 161), np.uint16)
-    png[60:90, 60:90] = 1  # a 1 m plateau (values are metres)
+    png[60:90, 60:90] = 1  # a 1 m plateau (grey levels: metres with --set heightmap_scale_m=1)
     files["png"] = tmp_path / "m.png"
     cv2.imwrite(str(files["png"]), png)
     files["tex"] = tmp_path / "tex.png"
@@ -539,7 +539,7 @@ def test_cli_episode_heightmap_each_file_type(kind: str, map_files: dict[str, Pa
 
     monkeypatch.setattr(stereopath.episode, "run_episode", fake)
     argv = ["episode", "--seed", "0", "--out", str(tmp_path / "out"), "--heightmap", str(map_files[kind]),
-            "--heightmap-texture", str(map_files["tex"])]
+            "--heightmap-texture", str(map_files["tex"])] + (["--set", "heightmap_scale_m=1"] if kind == "png" else [])
     with pytest.raises(_Stop):
         main(argv)
     cfg, t = seen["cfg"], seen["terrain"]
