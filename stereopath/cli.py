@@ -20,6 +20,7 @@ import sys
 import tempfile
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
 
 class UsageError(Exception):
@@ -167,6 +168,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         import_quietly("pybullet")  # its build-time banner would be a second line on stderr
     from stereopath.outputs import OutputError
 
+    stderr, sys.stderr = sys.stderr, _ClosedPipeTolerant(sys.stderr)  # type: ignore[assignment]
     try:
         parser = build_parser(only)
         args = parser.parse_args(words)
@@ -180,6 +182,31 @@ def main(argv: Sequence[str] | None = None) -> int:
     except BrokenPipeError:  # stdout closed by the reader (| head): the files are written; end quietly
         _silence_stdout()
         return 141
+    finally:
+        sys.stderr = stderr
+
+
+class _ClosedPipeTolerant:
+    """stderr for the command's run: a write to a reader that has gone (``2>&1 | head``) is dropped, so
+    the progress lines never stop the work before its files are written."""
+
+    def __init__(self, stream: Any) -> None:
+        self._stream = stream
+
+    def write(self, text: str) -> int:
+        try:
+            return self._stream.write(text)
+        except BrokenPipeError:
+            return len(text)
+
+    def flush(self) -> None:
+        try:
+            self._stream.flush()
+        except BrokenPipeError:
+            pass
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._stream, name)
 
 
 def _silence_stdout() -> None:

@@ -252,6 +252,11 @@ def test_a_closed_stdout_ends_every_subcommand_quietly(files: dict[str, str]) ->
                              stderr=subprocess.PIPE, text=True)
         p.stdout.close()  # the reader is gone
         procs.append(p)
+    # stderr into the closed pipe too (``2>&1 | head -1``): its progress lines do not stop the work
+    both = Path(files["TMP"]) / "piped_both"
+    joint = subprocess.Popen([sys.executable, "-m", "stereopath.cli", *BE, "--out", str(both)], env=env,
+                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    joint.stdout.close()
     for argv, p in zip(commands, procs, strict=True):
         err = p.stderr.read()
         p.wait(timeout=120)
@@ -263,3 +268,5 @@ def test_a_closed_stdout_ends_every_subcommand_quietly(files: dict[str, str]) ->
             assert p.returncode == 141, (argv, p.returncode, err)
             assert "error" not in err, err  # bench's own progress lines only
     assert (out / bench.CSV_NAME).is_file() and (out / "summary.md").is_file()
+    assert joint.wait(timeout=120) == 141
+    assert (both / bench.CSV_NAME).is_file() and (both / "summary.md").is_file()
