@@ -169,7 +169,7 @@ def run(args: argparse.Namespace) -> int:
         if not out.is_dir():
             raise UsageError(f"--out {out}: not a directory; --report-only reads DIR/{bench.CSV_NAME} of an "
                              "earlier sweep")
-        prepare_out_dir(out, files=("summary.md",))
+        prepare_out_dir(out, files=("summary.md",), owned=_owned(out))
         before = _names(out)
         try:
             files = report.write_report(out, figure_seeds=args.figure_seeds, paper=args.paper)
@@ -183,7 +183,7 @@ def run(args: argparse.Namespace) -> int:
     spec = _build(args, parser)
     jobs = spec.pop("jobs")
     import_paths = spec.pop("import_paths")  # machine-specific: not for sweep.json
-    prepare_out_dir(out, files=(bench.CSV_NAME, report.SWEEP_SPEC, "summary.md"))
+    prepare_out_dir(out, files=(bench.CSV_NAME, report.SWEEP_SPEC, "summary.md"), owned=_owned(out))
     problem = bench.csv_columns_problem(out / bench.CSV_NAME)
     if problem:
         raise UsageError(f"--out {out}: {problem}")
@@ -444,6 +444,13 @@ def _print_table(rows: list[dict[str, Any]]) -> None:
         st = report.group_stats(g)
         print(f"{key[0]:14s} {key[2]:18s} {key[3]:7s} {len(g):4d} {st['success'].cell(2):>18s} "
               f"{st['any_collision'].cell(2):>18s} {st['planning_s'].cell(4):>26s}  {report.settings_label(key[1])}")
+
+
+def _owned(out: Path) -> list[str]:
+    """What a sweep writes in ``out`` besides its three files: the lock, its folders, and the report's files
+    (those there now: their names depend on the sweep)."""
+    report_files = [n for n in _names(out) if n.endswith((".png", ".md", ".json", ".csv"))]
+    return ["paper.md", ".bench.lock", "paths", "scenes", ".running", *sorted(report_files)]
 
 
 def _names(out: Path) -> set[str]:

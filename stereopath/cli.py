@@ -86,15 +86,16 @@ def out_dir_arg(text: str) -> Path:
 
 
 def prepare_out_dir(path: Path | str, option: str = "--out", files: Sequence[str] = (),
-                    force: bool | None = None) -> Path:
+                    force: bool | None = None, owned: Sequence[str] = ()) -> Path:
     """Create the output directory if missing and check that it takes files; UsageError if not.
 
     Called before any work. ``files``: the names the command will write there; each one that
     exists already must be a writable regular file. ``force``: False refuses to replace any of them
     (an earlier run's results: give --force), True replaces them, None (``bench``, which resumes into
-    its folder) replaces them and the command says which. Refused too (:mod:`stereopath.outputs`): an
-    empty path, a name too long for the file system, a directory that is itself a symbolic link, and a
-    symbolic link anywhere inside it that points outside it.
+    its folder) replaces them and the command says which. ``owned``: more names the command writes
+    under (folders: all of them). Refused too (:mod:`stereopath.outputs`): an empty path, a name too long
+    for the file system, a directory that is itself a symbolic link, and a symbolic link among ``files``
+    and ``owned`` (or under an owned folder) that points outside it.
     """
     from stereopath.outputs import check_out_dir, existing, outside_links
 
@@ -109,7 +110,7 @@ def prepare_out_dir(path: Path | str, option: str = "--out", files: Sequence[str
         p.mkdir(parents=True, exist_ok=True)
     except OSError as err:
         raise UsageError(f"{option} {p}: cannot create the directory ({err.strerror or err}); {allowed}") from None
-    links = outside_links(p)
+    links = outside_links(p, [*files, *owned])
     if links:
         link, target = links[0]
         more = f" (and {len(links) - 1} more)" if len(links) > 1 else ""

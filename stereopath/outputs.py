@@ -99,25 +99,30 @@ def _inside(path: str, root: str) -> bool:
     return path == root or path.startswith(root.rstrip(os.sep) + os.sep)
 
 
-def outside_links(root: Path, recursive: bool = True) -> list[tuple[Path, str]]:
-    """The symbolic links under ``root`` (not followed; all levels when ``recursive``) whose targets
-    resolve outside ``root``: (link, target) pairs."""
+def outside_links(root: Path, names: Iterable[str]) -> list[tuple[Path, str]]:
+    """The symbolic links among ``root / name`` for ``names`` (a folder among them: everything under it, the
+    links not followed) whose targets resolve outside ``root``: (link, target) pairs. Only the names a
+    command writes are looked at, so a link elsewhere in the folder (a venv's ``bin/python``) is no concern."""
     real_root = os.path.realpath(root)
     found: list[tuple[Path, str]] = []
-    stack = [str(root)]
+
+    def check(path: str) -> bool:
+        """Record ``path`` if it is a link leading outside; True when it is a real folder to descend into."""
+        if os.path.islink(path):
+            target = os.path.realpath(path)
+            if not _inside(target, real_root):
+                found.append((Path(path), target))
+            return False
+        return os.path.isdir(path)
+
+    stack = [str(root / n) for n in names if check(str(root / n))]
     while stack:
         folder = stack.pop()
         try:
             entries = list(os.scandir(folder))
         except OSError:
             continue
-        for entry in entries:
-            if entry.is_symlink():
-                target = os.path.realpath(entry.path)
-                if not _inside(target, real_root):
-                    found.append((Path(entry.path), target))
-            elif recursive and entry.is_dir(follow_symlinks=False):
-                stack.append(entry.path)
+        stack += [e.path for e in entries if check(e.path)]
     return found
 
 

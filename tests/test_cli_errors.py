@@ -52,6 +52,7 @@ def files(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> dict[str, str]:
     (trap / "paths").mkdir(parents=True)
     (trap / "metrics.json").symlink_to(outside / "precious.txt")  # a result name leading outside
     (trap / "episodes.csv").symlink_to(outside / "precious.txt")
+    (trap / "overlay.png").symlink_to(outside / "precious.txt")
     (trap / "paths" / "default").symlink_to(outside, target_is_directory=True)  # deeper, for bench
     done = tmp_path / "done"
     done.mkdir()

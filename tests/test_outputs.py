@@ -105,6 +105,19 @@ def test_writers_refuse_links_out_and_overlong_names(tmp_path: Path) -> None:
     assert outputs.name_problem(str(out / ("y" * 255))) is None
 
 
+def test_only_the_names_a_command_writes_are_checked_for_links(tmp_path: Path) -> None:
+    from stereopath.cli import UsageError, prepare_out_dir
+
+    out = tmp_path / "out"
+    (out / "venv" / "bin").mkdir(parents=True)
+    (out / "venv" / "bin" / "python").symlink_to("/usr/bin/env")  # not written by the command: no concern
+    assert prepare_out_dir(out, files=("metrics.json",), force=False) == out
+    (out / "paths").mkdir()
+    (out / "paths" / "deep").symlink_to(tmp_path, target_is_directory=True)
+    with pytest.raises(UsageError, match=r"paths/deep is a symbolic link to .*, outside the folder"):
+        prepare_out_dir(out, files=("metrics.json",), owned=("paths",))
+
+
 def test_captured_stderr_takes_c_level_lines(capfd: pytest.CaptureFixture) -> None:
     with outputs.captured_stderr() as said:
         os.write(2, b"libfoo: first\nlibfoo: second\n")
