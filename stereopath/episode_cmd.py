@@ -332,7 +332,8 @@ def run(args: argparse.Namespace) -> int:
     check_overrides(args.difficulty, overrides)
     check_scene(args.seed, args.difficulty, overrides)
     created = not args.out.exists()
-    out = prepare_out_dir(args.out, files=OUTPUT_FILES + (("episode.mp4",) if args.video else ()), force=args.force)
+    # episode.mp4 too without --video: an earlier run's video would otherwise stay beside this run's files
+    out = prepare_out_dir(args.out, files=OUTPUT_FILES + ("episode.mp4",), force=args.force)
 
     validate_plugins("episode", [args.planner], args.controller)
 
