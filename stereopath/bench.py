@@ -455,7 +455,6 @@ def paths_file(out_dir: Path, job: Job) -> Path:
 
 
 def _save_paths(out_dir: Path, job: Job, paths: dict[str, Any]) -> None:
-
     from stereopath.outputs import save_npz
 
     target = paths_file(out_dir, job)
