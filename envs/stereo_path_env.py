@@ -133,6 +133,11 @@ class StereoPathEnv(gym.Env):
       goal. ``step`` after the end of an episode raises ``ResetNeeded`` (it used to keep stepping and
       pay the bonus again). ``reset(seed)`` no longer depends on earlier episodes (the ground texture
       of the first episode was shown in every later one).
+    - v0 (unreleased, same id, issue 26): refused now: a start inside the goal disc plus the footprint
+      (``start_goal_separation_m``'s min <= ``goal_radius_m`` + 0.29 m, such a heightmap, such a
+      ``ugv_pose``), nodata samples in heightmaps and DEMs, integer heights without the new field
+      ``heightmap_scale_m`` (an integer array, accepted with it); new field ``heightmap_nodata``.
+      Accepted configs give the same scenes.
     - v0 (unreleased, same id, issue 13, later): ``trapped_in_pit`` compares the base with its resting
       height on the pit's rim, not with the height it started at (on relief a UGV driving downhill
       past a pit cell was "trapped"); natural scenes have smooth valley rims and rounded ramp and
