@@ -16,15 +16,13 @@ from gymnasium import spaces
 from gymnasium.envs.registration import EnvSpec
 
 from stereopath.envs.cameras import PinholeCamera, StereoRig, make_rig, nadir_camera, rotation_xyz
-from stereopath.envs.config import StereoPathConfig, config_from_kwargs
+from stereopath.envs.config import UGV_FOOTPRINT_RADIUS_M, StereoPathConfig, config_from_kwargs
 from stereopath.envs.physical_events import PhysicalEventDetector, no_events
 from stereopath.envs.scoring import Scorer
 from stereopath.envs.sim import BASE_HEIGHT_M, Sim, body_velocity, wheel_targets
 from stereopath.envs.terrain import PIT, Terrain, generate
 from stereopath.vehicle import UGV
 
-#: circumscribed radius of the UGV's footprint [m] (0.40 x 0.41 m incl. wheels; ``stereopath.vehicle.UGV``)
-UGV_FOOTPRINT_RADIUS_M = UGV.footprint_radius_m
 TRAPPED_SINK_M = 0.10  # [m] base this far below its resting height on the pit's rim = trapped
 TIPPED_ANGLE_RAD = math.radians(60.0)
 MAX_TIME_S = 1.0e6  # upper bound of the time fields of the observation space
@@ -107,7 +105,8 @@ class StereoPathEnv(gym.Env):
     of an earlier episode survives.
 
     **Reset options**: ``{"ugv_pose": (x, y, yaw)}`` puts the UGV there instead of the generated start
-    (scripted scenarios and tests; the generator's feasibility guarantee then no longer applies).
+    (scripted scenarios and tests; the generator's feasibility guarantee then no longer applies); a pose
+    within ``goal_radius_m`` + the footprint radius of the goal is refused (ValueError).
 
     **Ground truth** for evaluation code and tests: ``env.unwrapped.ground_truth()``.
 
@@ -161,6 +160,11 @@ class StereoPathEnv(gym.Env):
       goal. ``step`` after the end of an episode raises ``ResetNeeded`` (it used to keep stepping and
       pay the bonus again). ``reset(seed)`` no longer depends on earlier episodes (the ground texture
       of the first episode was shown in every later one).
+    - v0 (unreleased, same id, issue 26): refused now: a start inside the goal disc plus the footprint
+      (``start_goal_separation_m``'s min <= ``goal_radius_m`` + 0.29 m, such a heightmap, such a
+      ``ugv_pose``), nodata samples in heightmaps and DEMs, integer heights without the new field
+      ``heightmap_scale_m`` (an integer array, accepted with it); new field ``heightmap_nodata``.
+      Accepted configs give the same scenes.
     - v0 (unreleased, same id, issue 13, later): ``trapped_in_pit`` compares the base with its resting
       height on the pit's rim, not with the height it started at (on relief a UGV driving downhill
       past a pit cell was "trapped"); natural scenes have smooth valley rims and rounded ramp and
@@ -244,6 +248,14 @@ class StereoPathEnv(gym.Env):
                     raise ValueError(f"options['ugv_pose'] must be finite (x, y, yaw) with |x|, |y| <= {half - 0.3} m")
         terrain = generate(cfg, rng, UGV_FOOTPRINT_RADIUS_M)
         if user_pose is not None:
+            reach = cfg.goal_radius_m + UGV_FOOTPRINT_RADIUS_M  # a start inside it would "succeed" at once
+            gap = math.dist(user_pose[:2], terrain.goal_xy_m)
+            if gap <= reach:
+                pose_text = ", ".join(f"{v:.3f}" for v in user_pose)
+                goal_text = ", ".join(f"{v:.3f}" for v in terrain.goal_xy_m)
+                raise ValueError(f"options['ugv_pose']=({pose_text}) is {gap:.3f} m from the goal ({goal_text}), "
+                                 "inside the goal disc plus the UGV's footprint "
+                                 f"(goal_radius_m + {UGV_FOOTPRINT_RADIUS_M} = {reach:.3f} m); allowed: farther")
             terrain.start_xy_m = (float(user_pose[0]), float(user_pose[1]))
             terrain.start_yaw_rad = float(user_pose[2])
         self._terrain = terrain

@@ -3,14 +3,16 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import difflib
 import json
+import math
 import sys
 from pathlib import Path
 from typing import Any
 
-from stereopath.cli import UsageError, non_negative_int, prepare_out_dir, user_errors_exit_2
+from stereopath.cli import UsageError, non_negative_int, out_dir_arg, prepare_out_dir, user_errors_exit_2
 
 #: the files ``episode`` writes into --out (episode.mp4 with --video)
 OUTPUT_FILES = ("metrics.json", "overlay.png", "trajectory.png")
@@ -38,7 +40,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--map", dest="map_kind", default="stereo", choices=("stereo", "image"),
                    help="stereo = depth-aware traversability map; image = the paper's depth-blind single-image map")
     p.add_argument("--difficulty", default="default", choices=DIFFICULTIES, help="scene preset")
-    p.add_argument("--out", type=Path, required=True, help="output directory (created if missing)")
+    p.add_argument("--out", type=out_dir_arg, required=True,
+                   help="output directory (created if missing; one holding an earlier run's files needs --force)")
+    p.add_argument("--force", action="store_true",
+                   help="replace an earlier run's files in DIR (without it, a DIR that holds any of them is refused)")
     p.add_argument("--video", action="store_true", help="also write DIR/episode.mp4 (top view with the trail)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="FIELD=VALUE",
                    help="override an env config field, e.g. --set image_noise_std=4 (repeatable; JSON values)")
@@ -51,7 +56,9 @@ def add_terrain_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--heightmap", type=Path, default=None, metavar="FILE",
                    help="drive on this heightmap instead of a generated scene: .npy, .npz (first array, or "
                    "FILE.npz:NAME), or a one-channel GeoTIFF/PNG OpenCV reads; heights [m] relative to the map's "
-                   "median (or --set heightmap_datum_m=Z); config field heightmap_path")
+                   "median (or --set heightmap_datum_m=Z); integer heights (8/16-bit PNG grey levels) need --set "
+                   "heightmap_scale_m=M (metres per level); nodata samples (the GeoTIFF's tag, --set "
+                   "heightmap_nodata=V, -32768, -9999) are refused; config field heightmap_path")
     p.add_argument("--heightmap-cell-m", type=float, default=None, metavar="M",
                    help="the heightmap's cell size [m] (default: the arena, arena_size_m, over its side - 1; given, "
                    "the arena becomes (side - 1) x M unless --set arena_size_m is given)")
@@ -87,7 +94,7 @@ def terrain_overrides(args: argparse.Namespace, overrides: dict[str, Any], diffi
     """
     import numpy as np
 
-    from stereopath.envs.config import preset
+    from stereopath.envs.config import FIELD_RULES, preset
     from stereopath.envs.stereo_path_env import UGV_FOOTPRINT_RADIUS_M
     from stereopath.envs.terrain import from_heightmap
     from stereopath.envs.terrain_dem import load_elevation, load_texture
@@ -114,24 +121,51 @@ def terrain_overrides(args: argparse.Namespace, overrides: dict[str, Any], diffi
                 raise UsageError(f"{option}: needs --heightmap FILE")
     else:
         path = str(heightmap.expanduser().resolve())
-        hm = read(load_elevation, path, "--heightmap")
+
+        def number(field: str) -> float | None:  # a --set value the read needs (a bad one: the config names it)
+            v = out.get(field)
+            return float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else None
+
+        hm = read(lambda p, o: load_elevation(p, o, number("heightmap_nodata"), number("heightmap_scale_m"),
+                                              "heightmap_scale_m"), path, "--heightmap")
         put("--heightmap", "heightmap_path", path)
         side = hm.shape[0]
+        if hm.shape[0] != hm.shape[1] or side < 8:  # before a cell size is derived from it (and blamed)
+            which = "" if ":" not in str(heightmap) and not path.lower().endswith(".npz") else \
+                " (of an .npz: its first array, or FILE.npz:NAME)"
+            raise UsageError(f"--heightmap {heightmap}: the heights are {hm.shape[0]} x {hm.shape[1]}{which}; a "
+                             "heightmap is square with sides >= 8 samples")
+        lo, hi = FIELD_RULES["heightmap_cell_m"].bounds(preset(difficulty))
+        arena_lo, arena_hi = FIELD_RULES["arena_size_m"].bounds(preset(difficulty))
         if args.heightmap_cell_m is not None:
-            put("--heightmap-cell-m", "heightmap_cell_m", float(args.heightmap_cell_m))
-            out.setdefault("arena_size_m", float((side - 1) * args.heightmap_cell_m))
+            cell = float(args.heightmap_cell_m)
+            if not (math.isfinite(cell) and lo <= cell <= hi):
+                raise UsageError(f"--heightmap-cell-m {args.heightmap_cell_m}: out of range; allowed [{lo:g}, {hi:g}] "
+                                 "m (config field heightmap_cell_m)")
+            put("--heightmap-cell-m", "heightmap_cell_m", cell)
+            if "arena_size_m" not in out:
+                span = (side - 1) * cell
+                if not arena_lo <= span <= arena_hi:
+                    raise UsageError(f"--heightmap-cell-m {cell:g}: the heightmap's {side} samples a side then span "
+                                     f"{span:g} m, but the arena (arena_size_m) allows [{arena_lo:g}, {arena_hi:g}] m")
+                out["arena_size_m"] = float(span)
         elif "heightmap_cell_m" not in out:
             try:
                 arena = float(out.get("arena_size_m", preset(difficulty).arena_size_m))
             except (TypeError, ValueError) as err:
                 raise UsageError(f"--set arena_size_m: {err}") from None
-            out["heightmap_cell_m"] = arena / max(side - 1, 1)
+            cell = arena / max(side - 1, 1)
+            if not lo <= cell <= hi:
+                raise UsageError(f"--heightmap {heightmap}: {side} samples a side over the arena of {arena:g} m "
+                                 f"(arena_size_m) make cells of {cell:g} m; allowed [{lo:g}, {hi:g}] m: give "
+                                 "--heightmap-cell-m M, or --set arena_size_m")
+            out["heightmap_cell_m"] = cell
         if args.heightmap_texture is not None:
             tex = str(args.heightmap_texture.expanduser().resolve())
             read(load_texture, tex, "--heightmap-texture")
             put("--heightmap-texture", "heightmap_texture_path", tex)
         keys = ("heightmap_path", "heightmap_cell_m", "arena_size_m", "heightmap_texture_path", "heightmap_datum_m",
-                "altitude_m")
+                "altitude_m", "heightmap_scale_m", "heightmap_nodata", "goal_radius_m")
         try:  # the map against the arena and the drone, and a route on it: one line naming the option
             cfg = preset(difficulty, **{k: out[k] for k in keys if k in out})
             from_heightmap(cfg, np.random.default_rng(0), UGV_FOOTPRINT_RADIUS_M)
@@ -139,7 +173,9 @@ def terrain_overrides(args: argparse.Namespace, overrides: dict[str, Any], diffi
             raise UsageError(f"--heightmap {heightmap}: {err}") from None
     if args.dem is not None:
         dem = str(args.dem.expanduser().resolve())
-        read(load_elevation, dem, "--dem")
+        nodata = out.get("heightmap_nodata")
+        nodata = float(nodata) if isinstance(nodata, (int, float)) and not isinstance(nodata, bool) else None
+        read(lambda p, o: load_elevation(p, o, nodata), dem, "--dem")
         put("--dem", "dem_path", dem)
         if args.terrain not in (None, "dem"):
             raise UsageError(f"--dem: goes with --terrain dem, not --terrain {args.terrain}")
@@ -180,19 +216,49 @@ def validate_plugins(command: str, planners: list[str], controller: str | None) 
     """Resolve (import) the planner and controller specs before any episode starts, with the current
     directory importable as ``python -m`` has it. A bad spec is a user error: one line on stderr
     naming the option and the value, then exit status 2."""
-    from stereopath.control.registry import resolve_controller
-    from stereopath.planning.registry import resolve_planner
+    from stereopath.control.registry import controller_accepts_seed, resolve_controller
+    from stereopath.planning.registry import planner_accepts_seed, resolve_planner
     from stereopath.plugins import PluginError, ensure_cwd_importable
 
     ensure_cwd_importable()
-    checks = [(f"--planner{'s' if command == 'bench' else ''}", p, resolve_planner) for p in planners]
+    # (option, spec, resolve, what, method, positional arguments, keywords) of each plug-in, as the agent builds it
+    checks = [(f"--planner{'s' if command == 'bench' else ''}", p, resolve_planner, "planner", "plan", 0,
+               planner_accepts_seed) for p in planners]
     if controller is not None:
-        checks.append(("--controller", controller, resolve_controller))
-    for option, spec, resolve in checks:
+        checks.append(("--controller", controller, resolve_controller, "controller", "step", 2,
+                       controller_accepts_seed))
+    for option, spec, resolve, what, method, n_args, accepts_seed in checks:
         try:
-            resolve(spec)
+            factory = resolve(spec)
+            keywords = {"seed": 0} if accepts_seed(spec) else {}
         except PluginError as err:
             raise UsageError(f"{option}: {err}") from None
+        problem = _factory_problem(factory, what, method, n_args, keywords)
+        if problem:
+            protocol = "planning.problem.Planner" if what == "planner" else "control.protocol.Controller"
+            raise UsageError(f"{option} {spec}: {problem}; a {what} is a class (or factory) with a {method}() "
+                             f"method (see stereopath.{protocol})")
+
+
+def _factory_problem(factory: Any, what: str, method: str, n_args: int, keywords: dict[str, Any]) -> str | None:
+    """Why ``factory`` cannot build a plug-in the way the agent calls it (``n_args`` positional arguments,
+    then ``keywords``), judged without calling it: a class without ``method``, or a signature that does not
+    take the call. None when it looks right or cannot be told (no signature: judged when the episode builds it)."""
+    import inspect
+
+    if inspect.isclass(factory) and not callable(getattr(factory, method, None)):
+        return f"names the class {factory.__name__}, which has no {method}() method"
+    try:
+        sig = inspect.signature(factory)
+    except (TypeError, ValueError):
+        return None
+    try:
+        sig.bind(*([None] * n_args), **keywords)
+    except TypeError as err:
+        name = getattr(factory, "__qualname__", type(factory).__name__)
+        call = ", ".join(["trajectory", "limits"][:n_args] + [f"{k}=..." for k in keywords])
+        return f"{name}{sig} cannot be called as {what}({call}) ({err})"
+    return None
 
 
 #: config fields that are only valid together (checked as one group in the one-field-at-a-time pass)
@@ -240,13 +306,34 @@ def check_overrides(difficulty: str, overrides: dict[str, Any], option: str = "-
         raise UsageError(f"{option} {given}: {err}") from None
 
 
+def check_scene(seed: int, difficulty: str, overrides: dict[str, Any], option: str = "--seed") -> None:
+    """Build the scene ``reset(seed=seed)`` builds (the env's generator on the env's seeding, without
+    PyBullet) and turn a config that cannot give one (no feasible scene in the generator's tries, e.g.
+    default obstacles in a 3 m arena; a heightmap with no route) into a UsageError naming the fields,
+    before any output exists. The env's own episode is unaffected (its generator has its own state)."""
+    from gymnasium.utils import seeding
+
+    from stereopath.envs.config import preset
+    from stereopath.envs.stereo_path_env import UGV_FOOTPRINT_RADIUS_M
+    from stereopath.envs.terrain import InfeasibleScene, generate
+
+    rng, _ = seeding.np_random(int(seed))
+    try:
+        generate(preset(difficulty, **overrides), rng, UGV_FOOTPRINT_RADIUS_M)
+    except (InfeasibleScene, ValueError) as err:
+        raise UsageError(f"{option} {seed}: {err}") from None
+
+
 @user_errors_exit_2("episode")
 def run(args: argparse.Namespace) -> int:
     from stereopath import episode
 
     overrides = terrain_overrides(args, parse_overrides(args.overrides), args.difficulty)
     check_overrides(args.difficulty, overrides)
-    out = prepare_out_dir(args.out, files=OUTPUT_FILES + (("episode.mp4",) if args.video else ()))
+    check_scene(args.seed, args.difficulty, overrides)
+    created = not args.out.exists()
+    # episode.mp4 too without --video: an earlier run's video would otherwise stay beside this run's files
+    out = prepare_out_dir(args.out, files=OUTPUT_FILES + ("episode.mp4",), force=args.force)
 
     validate_plugins("episode", [args.planner], args.controller)
 
@@ -257,9 +344,21 @@ def run(args: argparse.Namespace) -> int:
 
     sys.stderr.write(f"episode seed={args.seed} planner={args.planner} controller={args.controller} "
                      f"map={args.map_kind} difficulty={args.difficulty}: perceiving and planning...\n")
-    metrics, rec = episode.run_episode(args.seed, args.planner, args.map_kind, args.difficulty,
-                                       env_kwargs=overrides, video=args.video, progress=progress,
-                                       controller=args.controller)
+    from stereopath.envs.terrain import InfeasibleScene
+    from stereopath.plugins import PluginError
+
+    try:
+        metrics, rec = episode.run_episode(args.seed, args.planner, args.map_kind, args.difficulty,
+                                           env_kwargs=overrides, video=args.video, progress=progress,
+                                           controller=args.controller)
+    except (InfeasibleScene, PluginError) as err:  # the config asks for more than fits, or the plug-in built
+        # something that is not one (judged only when built): a user error, no results
+        sys.stderr.write("\r")
+        if created:
+            with contextlib.suppress(OSError):
+                out.rmdir()  # only if still empty
+        option = f"--seed {args.seed}" if isinstance(err, InfeasibleScene) else "--planner/--controller"
+        raise UsageError(f"{option}: {err}") from None
     sys.stderr.write("\n")
     paths = episode.write_outputs(metrics, rec, out, video=args.video)
     keys = ("success", "reached_goal", "reason", "time_s", "path_length_m", "optimal_length_m", "barn_score",
