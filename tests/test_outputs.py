@@ -133,7 +133,8 @@ def _fake_episode_outputs(monkeypatch: pytest.MonkeyPatch) -> None:
     import stereopath.episode_cmd as episode_cmd
 
     keys = ("success", "reached_goal", "reason", "time_s", "path_length_m", "optimal_length_m", "barn_score",
-            "collisions", "perception_s", "planning_s", "tracking_rmse_m", "localization_rmse_m", "wall_s")
+            "collisions", "physical_events", "perception_s", "planning_s", "tracking_rmse_m", "localization_rmse_m",
+            "wall_s")
     monkeypatch.setattr(episode, "run_episode", lambda *a, **k: ({k_: 1.0 for k_ in keys}, SimpleNamespace()))
     monkeypatch.setattr(episode, "draw_overlay", lambda rec: np.zeros((8, 8, 3), np.uint8))
     monkeypatch.setattr(episode, "draw_trajectory_plot", lambda rec, path: Path(path).write_bytes(b"png"))
