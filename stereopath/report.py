@@ -561,7 +561,7 @@ def _truth_outlines(scene: Any, cam: Any) -> list[tuple[int, np.ndarray]]:
     cell = float(scene["cell_size_m"])
     x0, y0 = (float(v) for v in scene["origin_m"])
     out = []
-    for code in (1, 2, 3):  # hill, pit, box
+    for code in (1, 2, 3, 4):  # hill, pit, box, conditional (fails at some headings only)
         contours, _ = cv2.findContours((kind == code).astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
         for c in contours:
             c = c.reshape(-1, 2).astype(float)  # (col, row)
@@ -616,7 +616,8 @@ def plot_paths(out_dir: Path, rows: Sequence[dict[str, Any]], difficulty: str, s
     for ax, m in zip(axes[0], maps, strict=True):
         ax.imshow(scene["left"])
         for code, poly in outlines:
-            ax.plot(poly[:, 0], poly[:, 1], color={1: "lime", 2: "red", 3: "blue"}[code], lw=1.0, alpha=0.8)
+            ax.plot(poly[:, 0], poly[:, 1], color={1: "lime", 2: "red", 3: "blue", 4: "orange"}[code],
+                    lw=0.6 if code == 4 else 1.0, alpha=0.8, ls=":" if code == 4 else "-")
         for i, p in enumerate(planners):
             t = tracks.get((p, m))
             if t is None:
@@ -645,7 +646,7 @@ def plot_paths(out_dir: Path, rows: Sequence[dict[str, Any]], difficulty: str, s
         ax.legend(fontsize=8, loc="upper left", framealpha=0.75)
         ax.set_axis_off()
     fig.suptitle(f"{difficulty}: plans (dashed) and driven traces (solid)\n"
-                 "true hills green, pits red, boxes blue", fontsize=10)
+                 "true hills green, pits red, boxes blue; dotted orange: fails at some headings only", fontsize=10)
     fig.subplots_adjust(left=0.01, right=0.99, bottom=0.01, top=0.89, wspace=0.03)
     path = Path(out_dir) / f"paths_{difficulty}_{settings_slug(settings)}_seed{seed}.png"
     save_figure(fig, path, dpi=80)

@@ -366,7 +366,7 @@ def test_path_figure_over_the_drone_image(pooled_sweep) -> None:
     fig = out / "paths_default_base_seed0.png"
     assert fig in files and fig.stat().st_size > 50_000
     with np.load(bench.scene_file(out, "default", "{}", 0)) as z:
-        assert z["left"].shape == (800, 800, 3) and set(np.unique(z["kind"])) <= {0, 1, 2, 3}
+        assert z["left"].shape == (800, 800, 3) and set(np.unique(z["kind"])) <= {0, 1, 2, 3, 4}
 
 
 def test_code_version_counts_code_not_rewritten_results(tmp_path: Path) -> None:

@@ -1,23 +1,29 @@
-"""The closed loop on natural relief and on DEM windows (issue 13, item 7), a few seeds per family.
+"""The closed loop on natural relief and on DEM windows, a few seeds per family.
 
 The full runs are committed results (``docs/results/natural/``, ``docs/results/dem/``; README
-"Closed loop on natural relief and DEM windows"). Here: seeds the default pipeline (image_based on the
-stereo map, pure pursuit) passes in every run so far, and one episode per family that drives into a
-pit, whose entry the score must count -- checked against the driven trace over the
-truth's own kind map.
+"Closed loop on natural relief and DEM windows"). Here the seeds are chosen by a property of the scene,
+never by what the pipeline did there: the first seeds (from 0) whose straight start-goal line -- what a
+depth-blind plan drives where no box is in the way -- crosses at least 0.2 m of cells the heading-aware truth
+fails at the line's heading, and whose optimal route is not that straight line (at least 2 % longer). On
+them the score must count every entry the driven trace makes into the truth (checked independently,
+pose by pose), and depth must pay: the stereo map's episodes enter relief no more often and succeed no
+less often than the single-image map's (a comparison, not a floor fitted to the code's figures).
 """
 
 from __future__ import annotations
 
+import math
 from concurrent.futures import ProcessPoolExecutor
 from multiprocessing import get_context
 from pathlib import Path
 
-import gymnasium as gym
 import numpy as np
 import pytest
+from gymnasium.utils import seeding
 
-from stereopath.envs.terrain import HILL, PIT
+from stereopath.envs.config import UGV_FOOTPRINT_RADIUS_M, StereoPathConfig
+from stereopath.envs.scoring import Scorer
+from stereopath.envs.terrain import generate
 from stereopath.episode import run_episode
 
 _ROOT = Path(__file__).resolve().parents[1]
@@ -42,57 +48,87 @@ def _family(name: str) -> dict:
     return {"terrain": "dem", "dem_path": str(path)}
 
 
-#: (family, map, seed): successes of the default pipeline; episodes that end in a pit (a pit cell the
-#: stereo map misses on natural seed 14, a pit the depth-blind map cannot see on dem seed 28)
-SUCCESS = (("natural", "stereo", 0), ("natural", "stereo", 16), ("dem", "stereo", 4), ("dem", "stereo", 6))
-INTO_A_PIT = (("natural", "stereo", 14), ("dem", "image", 28))
+def straight_line_crosses_relief(kw: dict, seed: int) -> bool:
+    """The scene property (truth only, no pipeline): the straight start-goal line crosses >= 0.2 m of cells
+    failing at its heading, and the optimal route is >= 2 % longer than the straight distance to the disc."""
+    rng, _ = seeding.np_random(seed)  # the env's own seeding: reset(seed) draws the scene first
+    t = generate(StereoPathConfig(**kw), rng, UGV_FOOTPRINT_RADIUS_M)
+    a, b = np.array(t.start_xy_m), np.array(t.goal_xy_m)
+    n = int(np.linalg.norm(b - a) / 0.02) + 1
+    pts = a + np.linspace(0.0, 1.0, n)[:, None] * (b - a)
+    yaw = math.atan2(*(b - a)[::-1])
+    crossing_m = float(np.count_nonzero(t.fails_at(pts, yaw))) * 0.02
+    straight_m = float(np.linalg.norm(b - a)) - t.goal_radius_m
+    optimal_m = Scorer(t, 1.0, UGV_FOOTPRINT_RADIUS_M).score.optimal_length_m
+    return crossing_m >= 0.2 and optimal_m >= 1.02 * straight_m
+
+
+def property_seeds(family: str, k: int) -> list[int]:
+    kw = _family(family)
+    out = [s for s in range(200) if straight_line_crosses_relief(kw, s)][:k]
+    assert len(out) == k, (family, out)
+    return out
+
+
+N_SEEDS = {"natural": 3, "dem": 2}
 
 
 def _episode(job: tuple[dict, str, int]) -> dict:
     kw, map_kind, seed = job
     metrics, rec = run_episode(seed, "image_based", map_kind, env_kwargs=kw)
-    trace = [*rec.true_xy, *([rec.final_true_xy] if rec.final_true_xy is not None else [])]
-    metrics["_true_xy"] = np.array(trace).reshape(-1, 2)
+    xy = [*rec.true_xy, *([rec.final_true_xy] if rec.final_true_xy is not None else [])]
+    metrics["_true_xy"] = np.array(xy).reshape(-1, 2)
+    metrics["_true_yaw"] = np.array(rec.true_yaw, float)
     return metrics
 
 
 @pytest.fixture(scope="module")
 def results() -> dict[tuple[str, str, int], dict]:
-    jobs = SUCCESS + INTO_A_PIT
-    kws = [_family(f) for f, _, _ in jobs]
+    jobs, kws = [], []
+    for family, k in N_SEEDS.items():
+        kw = _family(family) if family == "natural" or _dem_path() is not None else None
+        if kw is None:
+            continue
+        for s in property_seeds(family, k):
+            for m in ("stereo", "image"):
+                jobs.append((family, m, s))
+                kws.append(kw)
     with ProcessPoolExecutor(max_workers=2, mp_context=get_context("spawn")) as pool:
         out = list(pool.map(_episode, [(kw, m, s) for kw, (_, m, s) in zip(kws, jobs, strict=True)]))
     return dict(zip(jobs, out, strict=True))
 
 
-@pytest.mark.parametrize("job", SUCCESS, ids=[f"{f}-{m}-{s}" for f, m, s in SUCCESS])
-def test_default_pipeline_reaches_the_goal_without_collision(results: dict, job: tuple[str, str, int]) -> None:
-    m = results[job]
-    assert m["success"] and m["reached_goal"], m["reason"]
-    assert m["collisions_pit"] == m["collisions_hill"] == m["collisions_box"] == 0
-    assert m["path_length_m"] <= 1.6 * m["optimal_length_m"]
-    assert m["vehicle_map"] == "margin 0.19 m"  # planned around perception's vehicle grid, grown by its margin
+def test_the_score_counts_every_entry_into_the_truth(results: dict) -> None:
+    """Independently of the scorer: the entries the driven trace (the true centre and heading at each control
+    step) makes into cells failing at its heading are all counted; the single-image map's drives, blind to
+    relief on lines that cross it, enter it at least once."""
+    import gymnasium as gym
+
+    for (family, map_kind, seed), m in results.items():
+        env = gym.make("StereoPath-v0", **_family(family))
+        try:
+            env.reset(seed=seed)
+            truth = env.unwrapped.ground_truth()
+        finally:
+            env.close()
+        n = min(len(m["_true_yaw"]), len(m["_true_xy"]))
+        bad = truth.fails_at(m["_true_xy"][:n], m["_true_yaw"][:n]) & (truth.kind_at(m["_true_xy"][:n]) != 3)
+        entries = int(np.count_nonzero(bad[1:] & ~bad[:-1]) + int(bad[0]))
+        counted = m["collisions_pit"] + m["collisions_hill"]
+        assert counted >= entries, (family, map_kind, seed, counted, entries)
+    blind = [m for (f, mk, s), m in results.items() if mk == "image"]
+    assert sum(m["collisions_pit"] + m["collisions_hill"] > 0 for m in blind) >= 1
 
 
-@pytest.mark.parametrize("job", INTO_A_PIT, ids=[f"{f}-{m}-{s}" for f, m, s in INTO_A_PIT])
-def test_a_drive_into_a_pit_is_counted(results: dict, job: tuple[str, str, int]) -> None:
-    m = results[job]
-    family, _, seed = job
-    assert not m["success"] and not m["reached_goal"]
-    assert m["collisions_pit"] >= 1 and m["reason"] == "trapped_in_pit"
-    # independently: the driven trace (the true centre before each control step, and after the last one)
-    # enters a hill or pit cell of the truth at least as often as counted
-    env = gym.make("StereoPath-v0", **_family(family))
-    try:
-        env.reset(seed=seed)
-        truth = env.unwrapped.ground_truth()
-        kinds = truth.kind_at(m["_true_xy"])
-    finally:
-        env.close()
-    relief = (kinds == HILL) | (kinds == PIT)
-    entries = int(np.count_nonzero(relief[1:] & ~relief[:-1]))
-    assert entries >= 1
-    assert m["collisions_pit"] + m["collisions_hill"] >= entries
+def test_depth_pays_on_seeds_whose_straight_line_crosses_relief(results: dict) -> None:
+    for family in N_SEEDS:
+        stereo = [m for (f, mk, s), m in results.items() if f == family and mk == "stereo"]
+        image = [m for (f, mk, s), m in results.items() if f == family and mk == "image"]
+        if not stereo:
+            continue
+        entries = lambda ms: sum(m["collisions_pit"] + m["collisions_hill"] for m in ms)  # noqa: E731
+        assert entries(stereo) <= entries(image), family
+        assert sum(m["success"] for m in stereo) >= sum(m["success"] for m in image), family
 
 
 def test_after_a_re_initialisation_the_agent_rejoins_the_plan_from_the_new_pose() -> None:

@@ -100,6 +100,7 @@ def _goal_run(mark_hill: bool):
                     gt = env.unwrapped.ground_truth()
                     r, c = gt.world_to_cell(start[None])[0]
                     gt.kind[r - 2:r + 3, c - 2:c + 3] = HILL
+                    gt.heading_ok[r - 2:r + 3, c - 2:c + 3] = 0  # fails at every heading
                 infos, rewards = [], []
                 for _ in range(80):
                     _, rew, term, trunc, info = env.step(np.array([0.6, 0.0]))

@@ -174,10 +174,12 @@ def test_generated_scenes_meet_the_straight_line_statistics_and_margins():
         for rel in t.reliefs:
             assert abs(rel.height_m) >= cfg.obstacle_min_relief_m - 1e-9
             assert math.degrees(math.atan(abs(rel.height_m) / rel.flank_width_m)) >= cfg.obstacle_min_flank_deg
-        ground = t.heights_m[t.kind == GROUND]
-        assert np.ptp(ground) <= 2 * cfg.ground_relief_m + 1e-9
-        gy, gx = np.gradient(np.where(t.kind == GROUND, t.heights_m, 0.0), t.cell_size_m)
-        assert math.degrees(math.atan(np.max(np.hypot(gx, gy)[t.kind == GROUND]))) < cfg.ugv_climbable_slope_deg
+        # the ground outside the features' discs (a hill's plateau or a pit's floor is ground of the truth too,
+        # wherever it lies, but not the undulating ground plane these margins are about)
+        plain = (t.kind == GROUND) & (t.kind_shape == GROUND)
+        assert np.ptp(t.heights_m[plain]) <= 2 * cfg.ground_relief_m + 1e-9
+        gy, gx = np.gradient(np.where(plain, t.heights_m, 0.0), t.cell_size_m)
+        assert math.degrees(math.atan(np.max(np.hypot(gx, gy)[plain]))) < cfg.ugv_climbable_slope_deg
     assert any_obst / n >= 0.8, any_obst
     assert relief / n >= 0.5, relief
 
@@ -235,7 +237,9 @@ def test_driving_into_a_pit_counts_an_entry_and_terminates():
     env.reset(seed=seed, options={"ugv_pose": (p[0], p[1], yaw)})
     info = _drive(env, [0.6, 0.0], 200)
     assert info["score"]["collisions"]["pit"] == 1
-    assert info["termination"] == "trapped_in_pit"
+    # it ends in the pit: stuck on its floor below the rim, or on its back (the approach the search finds
+    # since the truth is heading-aware runs down the steepest flank and the UGV overturns there)
+    assert info["termination"] in ("trapped_in_pit", "tipped_over")
     assert info["score"]["success"] is False
     env.close()
 
