@@ -658,7 +658,7 @@ def main(argv: list[str] | None = None) -> int:
     if a.out is not None:
         a.out.mkdir(parents=True, exist_ok=True)
         save_patches(patches, a.out / "patches.npz")
-        np.savez_compressed(a.out / "traces.npz", **{f"t{i}": t_ for i, t_ in enumerate(traces)})
+        np.savez_compressed(a.out / "traces.npz", **{f"t{i}": t_.astype(np.float32) for i, t_ in enumerate(traces)})
         with open(a.out / "drives.csv", "w", newline="") as f:
             w = csv.DictWriter(f, fieldnames=list(rows[0]))
             w.writeheader()
