@@ -342,10 +342,11 @@ def lane_inside(patch: Patch, heading_deg: float, lane_m: float) -> bool:
 
 def drives_of(patch: Patch, rng: np.random.Generator, n_random: int) -> list[tuple[float, float, str]]:
     """(heading [deg], lane [m], "fixed" | "random"): the symmetry class's headings on the centre lane, then
-    ``max(n_random, their count)`` drawn at random (rejection-sampled until their lane is inside)."""
+    ``max(n_random, their count)`` drawn at random (rejection-sampled until their lane is inside); none at
+    random when ``n_random`` is 0 (the CI test's clear-cut patches)."""
     fixed = [(h, 0.0, "fixed") for h in FIXED[patch.symmetry]]
     rand: list[tuple[float, float, str]] = []
-    while len(rand) < max(n_random, len(fixed)):
+    while n_random > 0 and len(rand) < max(n_random, len(fixed)):
         h, o = float(rng.uniform(0.0, 360.0)), float(rng.uniform(-LANE_MAX_M, LANE_MAX_M))
         if lane_inside(patch, h, o):
             rand.append((h, o, "random"))
