@@ -603,20 +603,21 @@ def load_patches(path: Path) -> list[Patch]:
 
 
 def rescore(rows: list[dict], patches: list[Patch], cfg: StereoPathConfig = CFG,
-            traces: list[np.ndarray] | None = None) -> list[dict]:
+            traces: list[np.ndarray] | None = None, truth16: bool = True) -> list[dict]:
     """The rule's verdicts of a run's drives again, on its saved patches and physics (a changed rule is judged
-    without driving again; the physics columns are kept)."""
+    without driving again; the physics columns are kept; ``truth16=False`` skips the env truth's column)."""
     cap = env_capability(cfg)
     out = []
-    ok16 = {}
+    ok16: dict[int, np.ndarray | None] = {}
     for j, r in enumerate(rows):
         p = patches[r["patch"]]
         if r["patch"] not in ok16:
-            ok16[r["patch"]] = vehicle_truth(p.heights_m, p.cell_m, cap).heading_ok
+            ok16[r["patch"]] = vehicle_truth(p.heights_m, p.cell_m, cap).heading_ok if truth16 else None
         rule = rule_on_drive(p, r["heading_deg"], r["lane_m"], cap, ok16[r["patch"]],
                              None if traces is None else traces[j])
         fail = None if r["physics"] else np.array([float(r["fail_x_m"]), float(r["fail_y_m"])])
-        out.append(dict(r, rule=rule["rule"], truth16=rule["truth16"], rule_reasons=rule["rule_reasons"],
+        out.append(dict(r, rule=rule["rule"], truth16=rule.get("truth16", r["truth16"]),
+                        rule_reasons=rule["rule_reasons"],
                         verdict=verdict(rule, {"pass": r["physics"], "fail_xy": fail})))
     return out
 

@@ -204,8 +204,9 @@ def summary_markdown(rows: Sequence[dict[str, Any]], spec: dict[str, Any] | None
         "row is a failure); collision rates (fraction of episodes with >= 1 contact), compute times and BARN "
         "score count the episodes that ran; time to goal and length / optimal count the successful ones. "
         "`n` = episodes; compute times are seconds of wall-clock time in one worker process. Optimal = the "
-        "env's `optimal_length_m`: the shortest route (A*/Theta*) for the footprint on the true free space "
-        "to the goal disc.",
+        "env's `optimal_length_m`: the shorter of the heading-aware route (each move passes the truth at its "
+        "own direction) and the any-angle route through cells that pass at every heading, to the goal disc "
+        "(`envs/route.py`). Pit / hill collision: the centre entered a cell failing at the UGV's heading.",
         "",
     ]
     by_group = groups(rows)
