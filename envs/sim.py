@@ -14,6 +14,7 @@ import math
 import os
 import sys
 import tempfile
+import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
 from importlib import resources
@@ -121,6 +122,58 @@ def settled_pose_on_terrain(terrain: Terrain, xy_m: tuple[float, float], yaw_rad
     z_plane = p[0, 2] - (n[0] * (foot[0] - p[0, 0]) + n[1] * (foot[1] - p[0, 1])) / n[2]
     pos = np.array([x, y, z_plane + (BASE_HEIGHT_M + lift_m) * n[2]])
     return pos, (roll, pitch, yaw_rad)
+
+
+class _MeshArguments:
+    """The Python lists handed to ``createVisualShape(GEOM_MESH, vertices=..., indices=..., normals=...)``,
+    kept for the life of the process and overwritten in place for every mesh.
+
+    PyBullet (3.2.7) keeps two references to every sequence it reads a mesh from -- the vertex, index
+    and normal lists and each vertex's and normal's own ``[x, y, z]`` row -- and never releases them
+    (``sys.getrefcount`` of each grows by 2 per call; the numbers inside are not kept). Fresh lists per
+    mesh therefore live for ever: about 0.3 MB per draped disc of the default scene, 1.1 MB per reset
+    with the goal and two distractors (issue 26; ``benchmarks/soak.py``). Handing over the same list
+    objects every time makes those references cost nothing, and PyBullet reads the same numbers, so
+    the meshes (and the pixels) are unchanged. One instance per process (:data:`_MESH_ARGUMENTS`),
+    its lock held from filling the lists until PyBullet has read them (envs in several threads).
+    """
+
+    def __init__(self) -> None:
+        self.lock = threading.Lock()
+        self.vertices: list[list[float]] = []
+        self.normals: list[list[float]] = []
+        self.indices: list[int] = []
+        self._vertex_rows: list[list[float]] = []  # the rows, reused (each row's object never changes)
+        self._normal_rows: list[list[float]] = []
+
+    def fill(self, vertices: np.ndarray, indices: np.ndarray, normals: np.ndarray) -> None:
+        """Overwrite the lists with this mesh ((N, 3) vertices and normals, flat triangle indices);
+        call with :attr:`lock` held."""
+        n = len(vertices)
+        for rows in (self._vertex_rows, self._normal_rows):
+            rows.extend([0.0, 0.0, 0.0] for _ in range(n - len(rows)))
+        for rows, values, out in ((self._vertex_rows, vertices, self.vertices),
+                                  (self._normal_rows, normals, self.normals)):
+            for row, xyz in zip(rows[:n], values.tolist(), strict=True):
+                row[:] = xyz
+            out[:] = rows[:n]
+        self.indices[:] = indices.tolist()
+
+
+_MESH_ARGUMENTS = _MeshArguments()
+
+
+def create_mesh_visual(client: bullet_client.BulletClient, vertices: np.ndarray, indices: np.ndarray,
+                       normals: np.ndarray, rgba: list[float]) -> int:
+    """``client.createVisualShape(GEOM_MESH, ...)`` of this mesh without PyBullet's per-call leak of the
+    Python lists it is given (see :class:`_MeshArguments`); returns the visual shape id."""
+    if vertices.ndim != 2 or vertices.shape[1] != 3 or normals.shape != vertices.shape:
+        raise ValueError(f"vertices {vertices.shape} and normals {normals.shape} must both be (N, 3)")
+    args = _MESH_ARGUMENTS
+    with args.lock:
+        args.fill(vertices, indices, normals)
+        return client.createVisualShape(pybullet.GEOM_MESH, vertices=args.vertices, indices=args.indices,
+                                        normals=args.normals, rgbaColor=rgba)
 
 
 @contextmanager
@@ -289,8 +342,7 @@ class Sim:
         discs += [(f"distractor_{i}", d.center_xy_m, d.radius_m, d.rgb) for i, d in enumerate(terrain.distractors)]
         for name, xy, radius, rgb in discs:
             vertices, indices, normals = draped_disc_mesh(terrain, xy, radius)
-            vis = c.createVisualShape(pybullet.GEOM_MESH, vertices=vertices.tolist(), indices=indices.tolist(),
-                                      normals=normals.tolist(), rgbaColor=[ch / 255.0 for ch in rgb] + [1.0])
+            vis = create_mesh_visual(c, vertices, indices, normals, [ch / 255.0 for ch in rgb] + [1.0])
             self._bodies[name] = c.createMultiBody(0, -1, vis, basePosition=[xy[0], xy[1], 0.0])
 
     def load_drone(self, position_m: np.ndarray) -> None:
