@@ -1,0 +1,43 @@
+"""The soak in small (issue 26 item 1): 300 resets with distractors hold memory, descriptors, threads and ids.
+
+``benchmarks/soak.py`` (same code) runs the full budget: 10,000 resets, RSS growth <= 50 MB after the
+first 100. This test runs 300 resets of the default difficulty (two distractor discs and the goal disc,
+the survey pair in the observation) on a small scene -- 128 px images, a 6 m arena at 0.125 m cells, a
+128 px ground texture -- so that a reset costs about 0.1 s and the test about 30-45 s on a shared
+2-core machine.
+
+Budget scaling: the full budget is 50 MB over 9,900 resets (5 KB a reset); scaled linearly to the 200
+resets measured here that is 1 MB, inside what RSS drifts by without any leak (malloc arenas, the
+allocator's fragmentation: 0.1-0.2 MB over 40 resets measured after the fix, more under load), so the
+test allows 10 MB over the 200 resets (50 KB a reset). That still catches the leak issue 26 found: at
+this scene size PyBullet's kept mesh lists cost about 0.55 MB a reset (22 MB over 40 resets before the
+fix in ``envs/sim.py``), 110 MB over 200; a slower leak is the full soak's to find.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+SMALL_SCENE = dict(image_width_px=128, image_height_px=128, tracking_roi_px=64, arena_size_m=6.0,
+                   terrain_cell_m=0.125, start_goal_separation_m=(3.0, 4.0), texture_px=128)
+RESETS, WARMUP = 300, 100
+RSS_BUDGET_MB = 10.0  # over the RESETS - WARMUP resets after the warm-up; see the module docstring
+
+
+def _soak():
+    spec = importlib.util.spec_from_file_location("soak", ROOT / "benchmarks" / "soak.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_300_resets_with_distractors_hold_memory_fds_threads_and_ids():
+    soak = _soak()
+    phase = soak.soak_resets(SMALL_SCENE, RESETS, WARMUP)
+    assert phase["pybullet_last"]["bodies"] >= 6  # terrain, goal, 2 distractors, UGV, drone (+ boxes): discs on
+    assert phase["rss_growth_after_warmup_mb"] <= RSS_BUDGET_MB, phase["samples"]
+    assert phase["fds_end"] <= phase["fds_after_warmup"]
+    assert phase["threads_end"] <= phase["threads_after_warmup"]
+    assert soak.no_id_accumulation(phase), (phase["pybullet_max_warmup"], phase["pybullet_max"])
