@@ -17,7 +17,10 @@ Teddy, with benchmarks/perception_real.py's calibration as a JSON file) in fresh
 One warm-up command first fills the compile cache. The machine may be shared: absolute figures
 carry that contention.
 
-    python benchmarks/cli_startup.py [--repeats 5]
+``stereopath --version`` (issue 26: under 0.2 s, without pybullet): its wall time beside a bare
+interpreter's, medians of ``--repeats`` fresh processes, printed first; ``--only-version`` prints just that.
+
+    python benchmarks/cli_startup.py [--repeats 5] [--only-version]
 """
 
 from __future__ import annotations
@@ -70,7 +73,15 @@ def _wall(cmd: list[str]) -> float:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--only-version", action="store_true", help="time `stereopath --version` alone")
     args = ap.parse_args(argv)
+    version_s = statistics.median(_wall([sys.executable, "-m", "stereopath.cli", "--version"])
+                                  for _ in range(args.repeats))
+    bare_s = statistics.median(_wall([sys.executable, "-c", "pass"]) for _ in range(args.repeats))
+    print(f"stereopath --version: {version_s:.3f} s wall (a bare interpreter {bare_s:.3f} s; target < 0.2), "
+          f"medians of {args.repeats}")
+    if args.only_version:
+        return 0
     teddy = next(p for p in load_pairs(with_mars=False) if p.name == "teddy")
     py = sys.executable
     with tempfile.TemporaryDirectory() as tmp:

@@ -87,9 +87,10 @@ class AgentStatus:
 
     ok: bool
     reason: str | None = None
-    perception_s: float = math.nan
+    perception_s: float = math.nan  # [s] each stage's wall time less numba's compile time in it
     planning_s: float = math.nan
     smoothing_s: float = math.nan
+    compile_s: float = 0.0  # [s] numba's JIT compiles and cache loads during reset (stereopath.provenance)
     # how the plan used perception's vehicle grid: "margin M m" (grown by M), "off" (the geometric grid alone)
     vehicle_map: str = "off"
 
@@ -119,6 +120,7 @@ class Agent:
         self.start_pose: np.ndarray | None = None
         self.goal_xy: np.ndarray | None = None
         self.status: AgentStatus | None = None
+        self._clock: Any = None  # the CompileClock of a reset in progress (stereopath.provenance)
         self._ekf: PoseEKF | None = None
         self._controller: Controller | None = None
         self._progress: TrajectoryProgress | None = None  # for controllers that report no remaining_m
@@ -136,24 +138,46 @@ class Agent:
 
     # --- reset: perceive, plan, smooth --------------------------------------------------------------
     def reset(self, obs: dict[str, np.ndarray], info: dict[str, Any]) -> AgentStatus:
+        """Perceive, plan and smooth; the status says how it went and what each stage took (numba's
+        compile time, the first call's in a process, apart: ``compile_s``)."""
+        from stereopath.provenance import CompileClock
+
+        with CompileClock() as clock:
+            self._clock = clock
+            try:
+                return self._reset(obs, info)
+            finally:
+                if self.status is not None:
+                    self.status.compile_s = clock.seconds
+                self._clock = None
+
+    def _own_s(self, t0: float, c0: float) -> float:
+        """Wall time since ``t0`` less numba's compile time since the clock read ``c0`` [s]."""
+        compiled = self._clock.seconds - c0 if self._clock is not None else 0.0
+        return time.perf_counter() - t0 - compiled
+
+    def _compiled_s(self) -> float:
+        return self._clock.seconds if self._clock is not None else 0.0
+
+    def _reset(self, obs: dict[str, np.ndarray], info: dict[str, Any]) -> AgentStatus:
         from stereopath.perception import MarkerNotFoundError, PerceptionError, perceive
 
         self._calibration = info["calibration"]
         cfg = self.config
         status = AgentStatus(ok=False)
         self.status = status
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), self._compiled_s()
         # the survey pair is in the observation, or (survey_in_observation=False) in reset's info
         survey = obs if "left" in obs else info["survey"]
         try:
             scene = perceive(survey["left"], survey["right"], self._calibration, self._perception_config())
         except PerceptionError as err:
-            status.perception_s = time.perf_counter() - t0
+            status.perception_s = self._own_s(t0, c0)
             status.reason = f"perception_failed: {err}"
             return status
         self.scene = scene
         uses_vehicle = self._uses_vehicle_map()  # computes perception's vehicle grid (first use): perception's time
-        status.perception_s = time.perf_counter() - t0
+        status.perception_s = self._own_s(t0, c0)
         if scene.start is None:
             status.reason = f"perception_failed: {scene.start_error or MarkerNotFoundError.__name__}"
             return status
@@ -162,7 +186,7 @@ class Agent:
             return status
         self.start_pose = np.array([scene.start.x_m, scene.start.y_m, scene.start.yaw_rad])
         self.goal_xy = np.array([scene.goal.x_m, scene.goal.y_m])
-        t1 = time.perf_counter()
+        t1, c1 = time.perf_counter(), self._compiled_s()
         planner = make_planner(cfg.planner, **self._planner_options())
         # on the vehicle map grown by its margin; where that leaves no path, without the margin, then on
         # the geometric grid alone (a false C-space obstacle must not end the run; each try is reported)
@@ -173,7 +197,7 @@ class Agent:
             status.vehicle_map = "off" if margin is None else f"margin {margin:.2f} m"
             if plan.success:
                 break
-        status.planning_s = time.perf_counter() - t1
+        status.planning_s = self._own_s(t1, c1)
         self.plan = plan
         if not plan.success:
             status.reason = f"planning_failed: {plan.reason}"
@@ -188,7 +212,7 @@ class Agent:
             inflated = inflate_occupancy(grid.occupied, problem.footprint_radius_m, grid.cell_size_m,
                                          outside_occupied=problem.outside_is_obstacle)
             status.vehicle_map += " (ignored by the planner)"
-        t2 = time.perf_counter()
+        t2, c2 = time.perf_counter(), self._compiled_s()
         try:
             # grid planners return staircases: drop the vertices a straight chord on free cells can skip
             waypoints = simplify_polyline(plan.waypoints_m, tolerance_m=0.05, occupancy=inflated,
@@ -197,10 +221,10 @@ class Agent:
                                           cell_size_m=grid.cell_size_m, origin_m=grid.origin_m)
             self._waypoints, self._inflated = np.asarray(waypoints, dtype=float), (inflated, grid)
         except ValueError as err:
-            status.smoothing_s = time.perf_counter() - t2
+            status.smoothing_s = self._own_s(t2, c2)
             status.reason = f"smoothing_failed: {err}"
             return status
-        status.smoothing_s = time.perf_counter() - t2
+        status.smoothing_s = self._own_s(t2, c2)
         self._controller = make_controller(cfg.controller, self.trajectory, self.limits, **self._controller_options())
         self._progress = None
         self._ekf = PoseEKF(*self.start_pose, config=cfg.localization)

@@ -50,7 +50,7 @@ CSV_NAME = "episodes.csv"
 #: columns a sweep adds to the episode's METRIC_FIELDS
 EXTRA_FIELDS = ("settings", "controller", "error", "job_wall_s", "finished_at")
 #: columns that measure compute or clock time: they differ between runs of the same job
-TIMING_FIELDS = ("perception_s", "planning_s", "smoothing_s", "wall_s", "job_wall_s", "finished_at")
+TIMING_FIELDS = ("perception_s", "planning_s", "smoothing_s", "wall_s", "job_wall_s", "finished_at", "compile_s")
 #: what identifies a row (resume skips a job whose key is already in the CSV)
 KEY_FIELDS = ("seed", "planner", "map", "difficulty", "settings", "controller")
 DEFAULT_EPISODE_FN = "stereopath.episode:run_episode"
@@ -378,6 +378,22 @@ def _error_text(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {exc}{where}"
 
 
+def job_provenance(job: Job) -> dict[str, str]:
+    """The provenance columns of a job's row (:func:`stereopath.provenance.provenance` of its config).
+
+    For a row whose episode produced none (it failed, or an ``episode_fn`` that does not report them);
+    where the job's config itself cannot be built, ``config_overrides`` is the job's settings and the
+    terrain columns are empty."""
+    from stereopath.envs.config import preset
+    from stereopath.provenance import code_commit, package_version, provenance
+
+    try:
+        return provenance(preset(job.difficulty, **job.env_kwargs()))
+    except Exception:  # the row's error says why the config is bad
+        return {"stereopath_version": package_version(), "code_commit": code_commit(),
+                "config_overrides": job.settings, "terrain_family": "", "terrain_file": "", "terrain_sha256": ""}
+
+
 def failed_row(job: Job, message: str) -> dict[str, Any]:
     """The row of an episode that did not produce metrics."""
     short = message.split(" [at ", 1)[0]
@@ -440,6 +456,10 @@ def execute_job(job: Job, episode_fn: EpisodeFn | str | None = None, want_paths:
         row = failed_row(job, _error_text(exc))
     row.update(seed=int(job.seed), planner=job.planner, map=job.map_kind, difficulty=job.difficulty,
                settings=job.settings, controller=job.controller or DEFAULT_CONTROLLER)
+    from stereopath.provenance import KEYS
+
+    if any(row.get(k) is None for k in KEYS):  # every row has them, also a failed one or another episode_fn's
+        row.update({k: v for k, v in job_provenance(job).items() if row.get(k) is None})
     row["job_wall_s"] = time.perf_counter() - t0
     row["finished_at"] = time.strftime("%Y-%m-%dT%H:%M:%S", time.gmtime())
     return row, paths

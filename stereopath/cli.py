@@ -121,6 +121,11 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     words = list(sys.argv[1:] if argv is None else argv)
+    if words == ["--version"]:  # without the parsers (they import the env, pybullet and numba: 1-2 s)
+        from stereopath import __version__
+
+        sys.stdout.write(f"stereopath {__version__}\n")
+        return 0
     only = "perceive" if words[:1] == ["perceive"] else None
     if only is None:  # perceive never imports pybullet (0.1-0.2 s of start-up saved)
         from stereopath.bench import import_quietly

@@ -26,6 +26,7 @@ from stereopath.control.registry import DEFAULT_CONTROLLER
 from stereopath.envs.cameras import PinholeCamera
 from stereopath.envs.difficulty import DIFFICULTY_FIELDS, measure_terrain
 from stereopath.envs.ladder import LADDER_VERSION
+from stereopath.provenance import provenance
 
 MAP_CHOICES = ("stereo", "image")
 
@@ -42,6 +43,15 @@ METRIC_FIELDS = (
     "localization_rmse_m", "heading_rmse_deg", "obstacles_requested", "obstacles_placed", *DIFFICULTY_FIELDS,
     "steps", "wall_s",
 )
+
+#: provenance of the row (issue 26; :mod:`stereopath.provenance`): the package version, the code's commit
+#: (``git describe`` of the package's checkout, or "unknown"), the config fields away from the
+#: difficulty's preset (compact JSON), the terrain's source (family; a DEM's or heightmap's file name and
+#: sha256, first 12 hex digits) and numba's compile time during the agent's reset [s] (JIT compiles and
+#: cache loads; ``perception_s``, ``planning_s`` and ``smoothing_s`` exclude it)
+PROVENANCE_FIELDS = ("stereopath_version", "code_commit", "config_overrides", "terrain_family", "terrain_file",
+                     "terrain_sha256", "compile_s")
+METRIC_FIELDS += PROVENANCE_FIELDS
 
 
 @dataclass
@@ -151,6 +161,7 @@ def run_episode(seed: int, planner: str = "image_based", map_kind: str = "stereo
         metrics.update(scene_difficulty)
         metrics["ladder_version"] = LADDER_VERSION
         metrics["controller"] = controller
+        metrics.update(provenance(unwrapped.config), compile_s=status.compile_s)
         metrics["wall_s"] = time.perf_counter() - wall0
         return metrics, rec
     finally:

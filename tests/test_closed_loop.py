@@ -132,6 +132,13 @@ def test_episode_command_writes_metrics_and_pictures(tmp_path):
         assert key in metrics, key
     assert set(metrics["collisions"]) == {"pit", "hill", "box"}
     assert metrics["seed"] == 0 and metrics["planner"] == "astar" and metrics["map"] == "stereo"
+    # provenance (issue 26): what produced the run, and numba's compile time apart from the stages
+    from stereopath import __version__
+    from stereopath.provenance import code_commit
+
+    assert metrics["stereopath_version"] == __version__ and metrics["code_commit"] == code_commit()
+    assert (metrics["config_overrides"], metrics["terrain_family"], metrics["terrain_file"]) == ("{}", "blobs", "")
+    assert metrics["compile_s"] >= 0.0 and metrics["perception_s"] > 0.0
     for name in ("overlay.png", "trajectory.png"):
         data = (out / name).read_bytes()
         assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000
