@@ -97,6 +97,8 @@ def run_episode(seed: int, planner: str = "image_based", map_kind: str = "stereo
                              + ", ".join(allowed))
     wall0 = time.perf_counter()
     kwargs = dict(env_kwargs or {})
+    # run_episode's own setting, not an override of the caller's (provenance's config_overrides leaves it out)
+    own_settings = () if "survey_in_observation" in kwargs else ("survey_in_observation",)
     # the survey pair once, in reset's info, not copied into every step's observation (2 x 1.9 MB a
     # step at 800x800: about 7 % of an episode); the agent reads it from either place, so the episode
     # is the same, bit for bit. A caller's explicit setting is kept.
@@ -161,7 +163,7 @@ def run_episode(seed: int, planner: str = "image_based", map_kind: str = "stereo
         metrics.update(scene_difficulty)
         metrics["ladder_version"] = LADDER_VERSION
         metrics["controller"] = controller
-        metrics.update(provenance(unwrapped.config), compile_s=status.compile_s)
+        metrics.update(provenance(unwrapped.config, ignore=own_settings), compile_s=status.compile_s)
         metrics["wall_s"] = time.perf_counter() - wall0
         return metrics, rec
     finally:

@@ -17,6 +17,7 @@ import os
 import subprocess
 import threading
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -75,8 +76,9 @@ def _json_value(value: Any) -> Any:
     return value
 
 
-def config_overrides(cfg: Any) -> dict[str, Any]:
-    """The fields of ``cfg`` (a StereoPathConfig) whose values differ from its difficulty's preset.
+def config_overrides(cfg: Any, ignore: Sequence[str] = ()) -> dict[str, Any]:
+    """The fields of ``cfg`` (a StereoPathConfig) whose values differ from its difficulty's preset, less
+    the fields named in ``ignore`` (a runner's own settings that do not change the run).
 
     The reference is what :func:`~stereopath.envs.config.preset` gives for ``cfg.difficulty``, with the
     preset's own fields dropped as ``preset`` drops them for this terrain family or a user heightmap
@@ -91,6 +93,8 @@ def config_overrides(cfg: Any) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for f in dataclasses.fields(cfg):
         name = f.name
+        if name in ignore:
+            continue
         dropped = cfg.terrain not in FAMILY_FIELDS.get(name, (cfg.terrain,)) or (user_map and name in HEIGHTMAP_UNUSED)
         reference = defaults[name] if dropped else getattr(ref, name)
         value = getattr(cfg, name)
@@ -104,9 +108,9 @@ def config_overrides(cfg: Any) -> dict[str, Any]:
     return out
 
 
-def config_overrides_json(cfg: Any) -> str:
+def config_overrides_json(cfg: Any, ignore: Sequence[str] = ()) -> str:
     """:func:`config_overrides` as compact JSON with sorted keys (``"{}"``: the preset itself)."""
-    return json.dumps(config_overrides(cfg), sort_keys=True, separators=(",", ":"))
+    return json.dumps(config_overrides(cfg, ignore), sort_keys=True, separators=(",", ":"))
 
 
 def array_hash(a: np.ndarray) -> str:
@@ -154,10 +158,11 @@ def terrain_source(cfg: Any) -> dict[str, str]:
     return {"terrain_family": str(cfg.terrain), "terrain_file": "", "terrain_sha256": ""}
 
 
-def provenance(cfg: Any) -> dict[str, str]:
-    """The provenance fields of a run with config ``cfg`` (all but ``compile_s``, which the agent measures)."""
+def provenance(cfg: Any, ignore: Sequence[str] = ()) -> dict[str, str]:
+    """The provenance fields (:data:`KEYS`) of a run with config ``cfg``; ``ignore``: see
+    :func:`config_overrides` (``compile_s`` is the agent's to measure)."""
     return {"stereopath_version": package_version(), "code_commit": code_commit(),
-            "config_overrides": config_overrides_json(cfg), **terrain_source(cfg)}
+            "config_overrides": config_overrides_json(cfg, ignore), **terrain_source(cfg)}
 
 
 class CompileClock:

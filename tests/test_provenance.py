@@ -65,6 +65,9 @@ def test_config_overrides_are_the_fields_away_from_the_preset():
     # the hard preset's blob fields are dropped for the natural family: only the family is an override
     assert provenance.config_overrides(preset("hard", terrain="natural")) == {"terrain": "natural"}
     assert provenance.config_overrides(preset("hard", n_hills=(1, 1))) == {"n_hills": [1, 1]}
+    # a runner's own setting that does not change the run (run_episode's survey_in_observation=False)
+    quiet = preset("default", survey_in_observation=False, privileged=True)
+    assert provenance.config_overrides(quiet, ignore=("survey_in_observation",)) == {"privileged": True}
 
 
 def test_terrain_source_names_the_family_the_file_and_its_hash(tmp_path):
