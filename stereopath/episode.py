@@ -26,6 +26,7 @@ from stereopath.control.registry import DEFAULT_CONTROLLER
 from stereopath.envs.cameras import PinholeCamera
 from stereopath.envs.difficulty import DIFFICULTY_FIELDS, measure_terrain
 from stereopath.envs.ladder import LADDER_VERSION
+from stereopath.envs.terrain import DISTRACTOR_RGB, GOAL_RGB
 from stereopath.provenance import provenance
 
 MAP_CHOICES = ("stereo", "image")
@@ -70,6 +71,7 @@ class EpisodeRecord:
     w_cmd: list[float] = field(default_factory=list)
     frames: list[np.ndarray] = field(default_factory=list)
     final_true_xy: np.ndarray | None = None  # the true centre after the last step (true_xy holds those before)
+    n_distractors: int = 0  # look-alike discs in the scene (the truth's; for the overlay's legend)
 
 
 def run_episode(seed: int, planner: str = "image_based", map_kind: str = "stereo", difficulty: str = "default",
@@ -117,7 +119,8 @@ def run_episode(seed: int, planner: str = "image_based", map_kind: str = "stereo
                                   seed=seed, controller=controller, **(agent_options or {})), ugv)
         status = agent.reset(obs, info)
         survey = obs if "left" in obs else info["survey"]  # survey_in_observation=False: in reset's info
-        rec = EpisodeRecord(left=survey["left"], calibration=info["calibration"], agent=agent)
+        rec = EpisodeRecord(left=survey["left"], calibration=info["calibration"], agent=agent,
+                            n_distractors=len(env.unwrapped.ground_truth().distractors))
         score = info["score"]
         reason = None if status.ok else status.reason
         steps = 0
@@ -226,68 +229,216 @@ def ground_pixels(cam: PinholeCamera, xy: np.ndarray, scene: Any) -> np.ndarray:
     return _px(cam, xy, scene.height_at(xy) if scene is not None else 0.0)
 
 
+#: the overlay's marks, one BGR colour per meaning (no two marks share a colour), and how each is drawn
+#: (its legend sample): "line", "cross" (+), "star" (*), "x", "square", "circle" or "outline"
+OVERLAY_MARKS: dict[str, tuple[tuple[int, int, int], str]] = {
+    "stereo obstacles": ((0, 165, 255), "outline"),  # orange
+    "vehicle grid (C-space)": ((180, 130, 255), "outline"),  # pink
+    "driven (true)": ((0, 0, 255), "line"),  # red, wide, under the plan
+    "trajectory (smoothed)": ((255, 255, 0), "line"),  # cyan
+    "plan (waypoints)": ((255, 120, 0), "line"),  # azure, dots at the waypoints
+    "image corners +": ((0, 200, 0), "cross"),  # green
+    "disparity corners *": ((255, 60, 160), "star"),  # violet
+    "segment endpoints x": ((255, 255, 255), "x"),  # white
+    "start (marker)": ((255, 0, 0), "square"),  # blue
+    "goal (perceived)": ((0, 0, 0), "ring"),  # black, a white rim (not the scene's magenta or yellow discs)
+}
+#: what the scene itself shows (not marks): the goal disc and, when there are any, its look-alikes
+SCENE_ENTRIES = {"goal disc (in the scene)": (GOAL_RGB[::-1],),
+                 "look-alike discs (in the scene)": (DISTRACTOR_RGB[::-1], GOAL_RGB[::-1])}
+SCALE_BAR_CHOICES_M = (0.25, 0.5, 1.0, 2.0, 5.0, 10.0)  # the scale bar's length: the one nearest 1/5 of the width
+
+
+@dataclass
+class Overlay:
+    """The episode overlay and what is on it: ``legend`` names every mark drawn (keys of
+    :data:`OVERLAY_MARKS`, in that order), then the scene's discs (:data:`SCENE_ENTRIES`); the scale
+    bar is ``scale_bar_m`` long, ``scale_bar_px`` pixels at ground level (Z = 0), its left end at
+    ``scale_bar_origin_px`` (u, v)."""
+
+    image: np.ndarray  # BGR uint8, the left image's size
+    legend: list[str]
+    scale_bar_m: float
+    scale_bar_px: int
+    scale_bar_origin_px: tuple[int, int]
+
+
+def _draw_sample(img: np.ndarray, kind: str, color: tuple[int, int, int], u: int, v: int) -> None:
+    """A mark's legend sample, 16 px wide, centred at (u + 8, v)."""
+    if kind == "line":
+        cv2.line(img, (u, v), (u + 16, v), color, 2, cv2.LINE_AA)
+    elif kind == "outline":
+        cv2.rectangle(img, (u + 1, v - 5), (u + 15, v + 5), color, 1, cv2.LINE_AA)
+    elif kind == "cross":
+        cv2.drawMarker(img, (u + 8, v), color, cv2.MARKER_CROSS, 8, 1)
+    elif kind == "star":
+        cv2.drawMarker(img, (u + 8, v), color, cv2.MARKER_STAR, 8, 1)
+    elif kind == "x":
+        cv2.drawMarker(img, (u + 8, v), color, cv2.MARKER_TILTED_CROSS, 9, 2)
+    elif kind == "square":
+        cv2.rectangle(img, (u + 4, v - 4), (u + 12, v + 4), color, -1)
+    elif kind == "ring":
+        _ring(img, (u + 8, v), color)
+    else:
+        raise ValueError(f"kind={kind!r}: allowed line, outline, cross, star, x, square, ring")
+
+
+def _ring(img: np.ndarray, centre: tuple[int, int], color: tuple[int, int, int]) -> None:
+    """The perceived goal's mark: a 5 px ring of ``color`` on a white rim (visible on any ground)."""
+    cv2.circle(img, centre, 5, (255, 255, 255), 4, cv2.LINE_AA)
+    cv2.circle(img, centre, 5, color, 2, cv2.LINE_AA)
+
+
+def _panel(img: np.ndarray, x0: int, y0: int, x1: int, y1: int) -> None:
+    """A dark, 80 % opaque panel behind the legend and the scale bar (readable on any ground)."""
+    h, w = img.shape[:2]
+    x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, w), min(y1, h)
+    if x1 > x0 and y1 > y0:
+        roi = img[y0:y1, x0:x1]
+        roi[:] = (0.2 * roi.astype(np.float32) + 0.8 * 30.0).astype(np.uint8)
+
+
 def draw_overlay(rec: EpisodeRecord) -> np.ndarray:
-    """The left image with the paper's markings (Figs. 6-9) plus the plan, trajectory and trace."""
+    """The left image with the paper's markings (Figs. 6-9) plus the plan, trajectory and trace
+    (:func:`render_overlay`'s image)."""
+    return render_overlay(rec).image
+
+
+def render_overlay(rec: EpisodeRecord) -> Overlay:
+    """The left image with the paper's markings (Figs. 6-9), the plan, trajectory and driven trace, a
+    legend entry for every mark drawn (one colour per meaning, :data:`OVERLAY_MARKS`) and a metre scale
+    bar. The driven trace lies under the smoothed trajectory and the plan (drawn wider, so both show)."""
     img = cv2.cvtColor(np.ascontiguousarray(rec.left), cv2.COLOR_RGB2BGR)
     cam = left_camera(rec.calibration)
     agent = rec.agent
     feats = agent.features_px()
     scene = agent.scene
+    drawn: set[str] = set()
+
+    def color(name: str) -> tuple[int, int, int]:
+        drawn.add(name)
+        return OVERLAY_MARKS[name][0]
 
     def on_ground(xy: np.ndarray) -> np.ndarray:
         return ground_pixels(cam, xy, scene)
 
-    for (u, v) in feats.get("image_corners_px", np.zeros((0, 2))):
-        cv2.drawMarker(img, (int(round(u)), int(round(v))), (0, 200, 0), cv2.MARKER_CROSS, 8, 1)
-    for (u, v) in feats.get("disparity_corners_px", np.zeros((0, 2))):
-        cv2.drawMarker(img, (int(round(u)), int(round(v))), (0, 0, 255), cv2.MARKER_STAR, 8, 1)
-    for (u, v) in feats.get("segment_endpoints_px", np.zeros((0, 2))):
-        cv2.drawMarker(img, (int(round(u)), int(round(v))), (0, 0, 255), cv2.MARKER_TILTED_CROSS, 9, 2)
-
-    def poly(xy: np.ndarray | None, color: tuple[int, int, int], thick: int) -> None:
+    def poly(xy: np.ndarray | None, name: str, thick: int) -> bool:
         if xy is None or len(xy) < 2:
-            return
+            return False
         p = on_ground(xy)
-        cv2.polylines(img, [np.round(p).astype(np.int32).reshape(-1, 1, 2)], False, color, thick, cv2.LINE_AA)
+        cv2.polylines(img, [np.round(p).astype(np.int32).reshape(-1, 1, 2)], False, color(name), thick, cv2.LINE_AA)
+        return True
 
-    def outlines(mask: np.ndarray, color: tuple[int, int, int]) -> None:
+    def outlines(mask: np.ndarray, name: str) -> None:
         contours, _ = cv2.findContours(np.asarray(mask, dtype=np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
         ox, oy = scene.grid.origin_m
         cell = scene.grid.cell_size_m
         for cnt in contours:
             c = cnt.reshape(-1, 2).astype(float)
             p = on_ground(np.c_[ox + c[:, 0] * cell, oy + c[:, 1] * cell])
-            cv2.polylines(img, [np.round(p).astype(np.int32).reshape(-1, 1, 2)], True, color, 1, cv2.LINE_AA)
+            cv2.polylines(img, [np.round(p).astype(np.int32).reshape(-1, 1, 2)], True, color(name), 1, cv2.LINE_AA)
 
-    legend = [("stereo obstacles", (0, 165, 255))]
+    markers = (("image_corners_px", "image corners +", cv2.MARKER_CROSS, 8, 1),
+               ("disparity_corners_px", "disparity corners *", cv2.MARKER_STAR, 8, 1),
+               ("segment_endpoints_px", "segment endpoints x", cv2.MARKER_TILTED_CROSS, 9, 2))
+    for key, name, marker, size, thick in markers:
+        for (u, v) in feats.get(key, np.zeros((0, 2))):
+            cv2.drawMarker(img, (int(round(u)), int(round(v))), color(name), marker, size, thick)
     if scene is not None:  # what stereo found not traversable (hills, pits, boxes), as outlines
         vehicle_used = agent.status is not None and agent.status.vehicle_map.startswith("margin")
         if vehicle_used and scene.vehicle_obstacles is not None:  # the C-space grid the plan went around
-            outlines(scene.vehicle_obstacles, (200, 60, 200))
-            legend.append(("vehicle grid (C-space)", (200, 60, 200)))
-        outlines(scene.obstacles, (0, 165, 255))
-    if agent.plan is not None and agent.plan.success:
-        poly(agent.plan.waypoints_m, (255, 120, 0), 2)
-        for q in on_ground(agent.plan.waypoints_m):
-            cv2.circle(img, (int(round(q[0])), int(round(q[1]))), 3, (255, 120, 0), -1)
+            outlines(scene.vehicle_obstacles, "vehicle grid (C-space)")
+        outlines(scene.obstacles, "stereo obstacles")
+    if rec.true_xy:  # first, and wide: the trajectory and the plan drawn over it stay visible
+        poly(np.array(rec.true_xy), "driven (true)", 5)
     if agent.trajectory is not None:
-        poly(agent.trajectory.pos_m, (255, 255, 0), 1)
-    if rec.true_xy:
-        poly(np.array(rec.true_xy), (0, 0, 255), 2)
+        poly(agent.trajectory.pos_m, "trajectory (smoothed)", 1)
+    if agent.plan is not None and agent.plan.success and poly(agent.plan.waypoints_m, "plan (waypoints)", 2):
+        for q in on_ground(agent.plan.waypoints_m):
+            cv2.circle(img, (int(round(q[0])), int(round(q[1]))), 3, color("plan (waypoints)"), -1)
     if agent.start_pose is not None:
         s = on_ground(agent.start_pose[:2])[0]
-        cv2.rectangle(img, (int(s[0]) - 4, int(s[1]) - 4), (int(s[0]) + 4, int(s[1]) + 4), (255, 0, 0), -1)
+        cv2.rectangle(img, (int(s[0]) - 4, int(s[1]) - 4), (int(s[0]) + 4, int(s[1]) + 4), color("start (marker)"), -1)
     if agent.goal_xy is not None:
         g = on_ground(agent.goal_xy)[0]
-        cv2.circle(img, (int(round(g[0])), int(round(g[1]))), 5, (255, 0, 255), 2)
-    legend += [("plan", (255, 120, 0)), ("trajectory", (255, 255, 0)), ("driven", (0, 0, 255)),
-               ("image corners +", (0, 200, 0)), ("disparity corners *", (0, 0, 255))]
-    for i, (text, color) in enumerate(legend):
-        cv2.putText(img, text, (8, 18 + 16 * i), cv2.FONT_HERSHEY_SIMPLEX, 0.45, color, 1, cv2.LINE_AA)
-    return img
+        _ring(img, (int(round(g[0])), int(round(g[1]))), color("goal (perceived)"))
+
+    legend = [name for name in OVERLAY_MARKS if name in drawn]
+    scene_entries = ["goal disc (in the scene)"] + (["look-alike discs (in the scene)"] if rec.n_distractors else [])
+    font, scale, line_h = cv2.FONT_HERSHEY_SIMPLEX, 0.45, 16
+    rows = legend + scene_entries
+    width = max(cv2.getTextSize(t, font, scale, 1)[0][0] for t in rows) + 38
+    _panel(img, 2, 2, 2 + width, 8 + line_h * len(rows))
+    for i, name in enumerate(rows):
+        v = 14 + line_h * i
+        if name in OVERLAY_MARKS:
+            _draw_sample(img, OVERLAY_MARKS[name][1], OVERLAY_MARKS[name][0], 8, v)
+        else:  # the scene's discs: filled circles of their colours
+            for k, c in enumerate(SCENE_ENTRIES[name]):
+                cv2.circle(img, (12 + 9 * k, v), 4, tuple(int(x) for x in c), -1, cv2.LINE_AA)
+        cv2.putText(img, name, (30, v + 5), font, scale, (255, 255, 255), 1, cv2.LINE_AA)
+    bar_m, bar_px, origin = _scale_bar(img, cam, font, scale)
+    return Overlay(img, rows, bar_m, bar_px, origin)
 
 
-def draw_trajectory_plot(rec: EpisodeRecord, path: Path) -> None:
+def _scale_bar(img: np.ndarray, cam: PinholeCamera, font: int, scale: float) -> tuple[float, int, tuple[int, int]]:
+    """Draw a metre scale bar (alternate white and black halves, its length above it) at the lower left;
+    its length is the one of :data:`SCALE_BAR_CHOICES_M` nearest a fifth of the image width at ground
+    level (Z = 0: on relief the ground's own scale differs by its height over the altitude).
+    Returns (length [m], length [px], left end (u, v) [px])."""
+    h, w = img.shape[:2]
+    centre = cam.position_m[:2]  # the ground below the camera
+    ends = _px(cam, np.array([[centre[0], centre[1]], [centre[0] + 1.0, centre[1]]]))
+    px_per_m = float(np.linalg.norm(ends[1] - ends[0]))
+    bar_m = min(SCALE_BAR_CHOICES_M, key=lambda m: abs(m * px_per_m - w / 5.0))
+    bar_px = int(round(bar_m * px_per_m))
+    label = f"{bar_m:g} m (at ground level)"
+    text_w = cv2.getTextSize(label, font, scale, 1)[0][0]
+    u0, v0 = 14, h - 14
+    _panel(img, u0 - 8, v0 - 30, u0 + max(bar_px, text_w) + 8, v0 + 10)
+    half = bar_px // 2
+    cv2.rectangle(img, (u0, v0 - 4), (u0 + half, v0 + 4), (255, 255, 255), -1)
+    cv2.rectangle(img, (u0 + half, v0 - 4), (u0 + bar_px, v0 + 4), (0, 0, 0), -1)
+    cv2.rectangle(img, (u0, v0 - 4), (u0 + bar_px, v0 + 4), (255, 255, 255), 1)
+    cv2.putText(img, label, (u0, v0 - 10), font, scale, (255, 255, 255), 1, cv2.LINE_AA)
+    return bar_m, bar_px, (u0, v0)
+
+
+TURN_IN_PLACE_MAX_SPEED_MPS = 0.02  # a command this slow (|v|) ...
+TURN_IN_PLACE_MIN_RATE_RADPS = 0.05  # ... that still turns this fast (|omega|) turns on the spot
+
+
+def turn_in_place_intervals(t_s: np.ndarray | list[float], v_cmd_mps: np.ndarray | list[float],
+                            w_cmd_radps: np.ndarray | list[float]) -> list[tuple[float, float]]:
+    """The (start, end) times [s] of each run of commands that turn on the spot (|v| below
+    :data:`TURN_IN_PLACE_MAX_SPEED_MPS`, |omega| above :data:`TURN_IN_PLACE_MIN_RATE_RADPS`); a
+    command holds until the next one's time (the last one for the median step)."""
+    t = np.asarray(t_s, dtype=float)
+    v, w = np.asarray(v_cmd_mps, dtype=float), np.asarray(w_cmd_radps, dtype=float)
+    if not (t.shape == v.shape == w.shape) or t.ndim != 1:
+        raise ValueError(f"t_s {t.shape}, v_cmd_mps {v.shape} and w_cmd_radps {w.shape} must be equal 1-D shapes")
+    turning = (np.abs(v) < TURN_IN_PLACE_MAX_SPEED_MPS) & (np.abs(w) > TURN_IN_PLACE_MIN_RATE_RADPS)
+    step = float(np.median(np.diff(t))) if len(t) > 1 else 0.0
+    ends = np.append(t[1:], t[-1] + step) if len(t) else t
+    out = []
+    i = 0
+    while i < len(t):
+        if turning[i]:
+            j = i
+            while j + 1 < len(t) and turning[j + 1]:
+                j += 1
+            out.append((float(t[i]), float(ends[j])))
+            i = j + 1
+        else:
+            i += 1
+    return out
+
+
+def draw_trajectory_plot(rec: EpisodeRecord, path: Path) -> list[tuple[float, float]]:
+    """trajectory.png: planned, true and commanded speed, true and EKF heading over time, with the
+    turns on the spot shaded (:func:`turn_in_place_intervals`): the planned speed's clock starts at
+    t = 0 while the UGV may still turn to face the path, so the curves run apart by that long. Returns
+    the shaded intervals [s]."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -295,6 +446,15 @@ def draw_trajectory_plot(rec: EpisodeRecord, path: Path) -> None:
 
     fig, axes = plt.subplots(2, 1, figsize=(7, 5), sharex=True)
     t = np.array(rec.t_s)
+    turns = turn_in_place_intervals(t, rec.v_cmd, rec.w_cmd) if len(t) else []
+    for ax in axes:
+        for k, (a, b) in enumerate(turns):
+            ax.axvspan(a, b, color="0.85", zorder=0, label="turning in place (v = 0)" if k == 0 else None)
+    if turns and turns[0][0] <= t[0]:
+        a, b = turns[0]
+        axes[0].annotate(f"turning in place {b - a:.1f} s:\nthe planned speed runs ahead", xy=(b, 0.5),
+                         xycoords=("data", "axes fraction"), xytext=(4, 0), textcoords="offset points", fontsize=8,
+                         va="center")
     traj = rec.agent.trajectory
     if traj is not None:
         axes[0].plot(traj.t_s, traj.speed_mps, label="planned speed (ruckig)", lw=1)
@@ -314,6 +474,7 @@ def draw_trajectory_plot(rec: EpisodeRecord, path: Path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
+    return turns
 
 
 def write_outputs(metrics: dict[str, Any], rec: EpisodeRecord, out_dir: Path, video: bool = False) -> list[Path]:
