@@ -131,7 +131,7 @@ class _MeshArguments:
     PyBullet (3.2.7) keeps two references to every sequence it reads a mesh from -- the vertex, index
     and normal lists and each vertex's and normal's own ``[x, y, z]`` row -- and never releases them
     (``sys.getrefcount`` of each grows by 2 per call; the numbers inside are not kept). Fresh lists per
-    mesh therefore live for ever: about 0.3 MB per draped disc of the default scene, 1.1 MB per reset
+    mesh therefore live for ever: about 0.4 MB per draped disc of the default scene, 1.1 MB per reset
     with the goal and two distractors (issue 26; ``benchmarks/soak.py``). Handing over the same list
     objects every time makes those references cost nothing, and PyBullet reads the same numbers, so
     the meshes (and the pixels) are unchanged. One instance per process (:data:`_MESH_ARGUMENTS`),

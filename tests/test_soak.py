@@ -16,8 +16,15 @@ fix in ``envs/sim.py``), 110 MB over 200; a slower leak is the full soak's to fi
 
 from __future__ import annotations
 
+import gc
 import importlib.util
 from pathlib import Path
+
+import numpy as np
+import pybullet
+from pybullet_utils import bullet_client
+
+from stereopath.envs.sim import create_mesh_visual
 
 ROOT = Path(__file__).resolve().parents[1]
 SMALL_SCENE = dict(image_width_px=128, image_height_px=128, tracking_roi_px=64, arena_size_m=6.0,
@@ -41,3 +48,28 @@ def test_300_resets_with_distractors_hold_memory_fds_threads_and_ids():
     assert phase["fds_end"] <= phase["fds_after_warmup"]
     assert phase["threads_end"] <= phase["threads_after_warmup"]
     assert soak.no_id_accumulation(phase), (phase["pybullet_max_warmup"], phase["pybullet_max"])
+
+
+def test_mesh_visuals_keep_no_python_objects_alive():
+    """The cause of the leak, pinned: PyBullet keeps references to the lists a mesh is read from, so
+    ``create_mesh_visual`` hands it the same lists every time; 50 meshes of 129 vertices leave the count
+    of live Python containers where it was (fresh lists would leave ~260 per mesh behind)."""
+    client = bullet_client.BulletClient(connection_mode=pybullet.DIRECT)
+    try:
+        ang = np.linspace(0.0, 2.0 * np.pi, 64, endpoint=False)
+        rings = [np.c_[r * np.cos(ang), r * np.sin(ang), np.full(64, 0.01)] for r in (0.1, 0.2)]
+        vertices = np.vstack([[0.0, 0.0, 0.01], *rings])
+        tris = [(0, 1 + j, 1 + (j + 1) % 64) for j in range(64)]
+        tris += [t for j in range(64) for t in ((1 + j, 65 + j, 65 + (j + 1) % 64),
+                                                  (1 + j, 65 + (j + 1) % 64, 1 + (j + 1) % 64))]
+        indices = np.asarray(tris, np.int64).ravel()
+        normals = np.tile([0.0, 0.0, 1.0], (len(vertices), 1))
+        create_mesh_visual(client, vertices, indices, normals, [1.0, 1.0, 0.0, 1.0])  # the lists' first fill
+        gc.collect()
+        before = len(gc.get_objects())
+        for k in range(50):
+            create_mesh_visual(client, vertices + 0.001 * k, indices, normals, [1.0, 1.0, 0.0, 1.0])
+        gc.collect()
+        assert len(gc.get_objects()) - before < 20
+    finally:
+        client.disconnect()
