@@ -230,7 +230,7 @@ def ground_pixels(cam: PinholeCamera, xy: np.ndarray, scene: Any) -> np.ndarray:
 
 
 #: the overlay's marks, one BGR colour per meaning (no two marks share a colour), and how each is drawn
-#: (its legend sample): "line", "cross" (+), "star" (*), "x", "square", "circle" or "outline"
+#: (its legend sample): "line", "cross" (+), "star" (*), "x", "square", "ring" or "outline"
 OVERLAY_MARKS: dict[str, tuple[tuple[int, int, int], str]] = {
     "stereo obstacles": ((0, 165, 255), "outline"),  # orange
     "vehicle grid (C-space)": ((180, 130, 255), "outline"),  # pink
