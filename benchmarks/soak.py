@@ -38,7 +38,6 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-import pybullet
 
 import stereopath  # noqa: F401  (registers StereoPath-v0)
 
@@ -88,26 +87,8 @@ def threads() -> int:
 
 
 def pybullet_counts(env: gym.Env) -> dict[str, int]:
-    """What the env's current PyBullet client holds: bodies, the largest body id, visual shapes (the
-    entries of ``getVisualShapeData`` over all bodies), collision shapes (per link), the largest
-    texture id, and the client id."""
-    sim = env.unwrapped._sim
-    c = sim.client
-    n = c.getNumBodies()
-    ids = [c.getBodyUniqueId(i) for i in range(n)]
-    terrain = sim.body("terrain")  # a heightfield: getCollisionShapeData warns on stderr and reports nothing
-    vis = col = 0
-    tex = -1
-    for b in ids:
-        data = c.getVisualShapeData(b, flags=pybullet.VISUAL_SHAPE_DATA_TEXTURE_UNIQUE_IDS)
-        vis += len(data)
-        tex = max([tex] + [int(d[-1]) for d in data])
-        if b != terrain:
-            for link in range(-1, c.getNumJoints(b)):
-                col += len(c.getCollisionShapeData(b, link))
-    return {"bodies": n, "body_id_gap": max(ids, default=-1) + 1 - n, "visual_shapes": vis,
-            "visual_shapes_per_body_extra": vis - n, "collision_shapes": col, "max_texture_id": tex,
-            "client_id": int(c._client)}
+    """What the env's current PyBullet client holds (:meth:`Sim.id_counts <stereopath.envs.sim.Sim.id_counts>`)."""
+    return env.unwrapped.sim.id_counts()
 
 
 def _probe() -> dict[str, float]:
@@ -268,8 +249,7 @@ def main(argv: list[str] | None = None) -> int:
             _report(phases[-1])
     result = {
         "command": " ".join(["python", "benchmarks/soak.py", *(sys.argv[1:] if argv is None else argv)]),
-        "config_overrides": base, "python": platform.python_version(), "pybullet": pybullet.__version__
-        if hasattr(pybullet, "__version__") else _pybullet_version(),
+        "config_overrides": base, "python": platform.python_version(), "pybullet": _pybullet_version(),
         "stereopath": stereopath.__version__, "wall_s": round(time.perf_counter() - t0, 1),
         "peak_rss_mb": round(peak_rss_mb(), 1), "phases": phases, "verdict": verdict(phases),
     }

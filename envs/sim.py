@@ -482,6 +482,28 @@ class Sim:
         img = np.asarray(rgba, dtype=np.uint8).reshape(h, w, 4)
         return np.ascontiguousarray(img[:, :, :3])
 
+    def id_counts(self) -> dict[str, int]:
+        """What this client holds, for leak checks (``benchmarks/soak.py``): bodies, ``body_id_gap``
+        (largest body id + 1 - bodies: 0 while ids stay dense), visual shapes (``getVisualShapeData``
+        entries over all bodies) and those beyond one per body, collision shapes (per link; the
+        heightfield, which PyBullet does not report, left out), the largest texture id and the client id."""
+        c = self.client
+        n = c.getNumBodies()
+        ids = [c.getBodyUniqueId(i) for i in range(n)]
+        terrain = self._bodies.get("terrain")
+        vis = col = 0
+        tex = -1
+        for b in ids:
+            data = c.getVisualShapeData(b, flags=pybullet.VISUAL_SHAPE_DATA_TEXTURE_UNIQUE_IDS)
+            vis += len(data)
+            tex = max([tex] + [int(d[-1]) for d in data])
+            if b != terrain:  # getCollisionShapeData warns on stderr for a heightfield
+                for link in range(-1, c.getNumJoints(b)):
+                    col += len(c.getCollisionShapeData(b, link))
+        return {"bodies": n, "body_id_gap": max(ids, default=-1) + 1 - n, "visual_shapes": vis,
+                "visual_shapes_per_body_extra": vis - n, "collision_shapes": col, "max_texture_id": tex,
+                "client_id": int(c._client)}
+
     def close(self) -> None:
         if self._closed:
             return
