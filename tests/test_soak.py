@@ -50,20 +50,49 @@ def test_300_resets_with_distractors_hold_memory_fds_threads_and_ids():
     assert soak.no_id_accumulation(phase), (phase["pybullet_max_warmup"], phase["pybullet_max"])
 
 
+def _disc_mesh() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    ang = np.linspace(0.0, 2.0 * np.pi, 64, endpoint=False)
+    rings = [np.c_[r * np.cos(ang), r * np.sin(ang), np.full(64, 0.01 + 0.05 * r)] for r in (0.1, 0.2)]
+    vertices = np.vstack([[0.0, 0.0, 0.01], *rings])
+    tris = [(0, 1 + j, 1 + (j + 1) % 64) for j in range(64)]
+    tris += [t for j in range(64) for t in ((1 + j, 65 + j, 65 + (j + 1) % 64),
+                                              (1 + j, 65 + (j + 1) % 64, 1 + (j + 1) % 64))]
+    normals = np.tile([0.0, 0.0, 1.0], (len(vertices), 1))
+    return vertices, np.asarray(tris, np.int64).ravel(), normals
+
+
+def test_mesh_visuals_render_as_plain_create_visual_shape():
+    """The reused lists hand PyBullet the same mesh: a disc rendered both ways gives the same pixels."""
+    vertices, indices, normals = _disc_mesh()
+    images = []
+    for reused in (False, True):
+        client = bullet_client.BulletClient(connection_mode=pybullet.DIRECT)
+        try:
+            rgba = [1.0, 0.8, 0.0, 1.0]
+            if reused:
+                create_mesh_visual(client, vertices + 1.0, indices, normals, rgba)  # other values first
+                vis = create_mesh_visual(client, vertices, indices, normals, rgba)
+            else:
+                vis = client.createVisualShape(pybullet.GEOM_MESH, vertices=vertices.tolist(),
+                                               indices=indices.tolist(), normals=normals.tolist(), rgbaColor=rgba)
+            client.createMultiBody(0, -1, vis)
+            view = client.computeViewMatrix([0.0, 0.0, 1.0], [0.0, 0.0, 0.0], [0.0, 1.0, 0.0])
+            proj = client.computeProjectionMatrixFOV(40.0, 1.0, 0.1, 10.0)
+            _, _, rgb, _, _ = client.getCameraImage(64, 64, view, proj, renderer=pybullet.ER_TINY_RENDERER)
+            images.append(np.asarray(rgb, np.uint8).reshape(64, 64, 4))
+        finally:
+            client.disconnect()
+    assert ((images[0][:, :, 0] > 200) & (images[0][:, :, 2] < 100)).sum() > 500  # the yellow disc is in view
+    assert np.array_equal(images[0], images[1])
+
+
 def test_mesh_visuals_keep_no_python_objects_alive():
     """The cause of the leak, pinned: PyBullet keeps references to the lists a mesh is read from, so
     ``create_mesh_visual`` hands it the same lists every time; 50 meshes of 129 vertices leave the count
     of live Python containers where it was (fresh lists would leave ~260 per mesh behind)."""
     client = bullet_client.BulletClient(connection_mode=pybullet.DIRECT)
     try:
-        ang = np.linspace(0.0, 2.0 * np.pi, 64, endpoint=False)
-        rings = [np.c_[r * np.cos(ang), r * np.sin(ang), np.full(64, 0.01)] for r in (0.1, 0.2)]
-        vertices = np.vstack([[0.0, 0.0, 0.01], *rings])
-        tris = [(0, 1 + j, 1 + (j + 1) % 64) for j in range(64)]
-        tris += [t for j in range(64) for t in ((1 + j, 65 + j, 65 + (j + 1) % 64),
-                                                  (1 + j, 65 + (j + 1) % 64, 1 + (j + 1) % 64))]
-        indices = np.asarray(tris, np.int64).ravel()
-        normals = np.tile([0.0, 0.0, 1.0], (len(vertices), 1))
+        vertices, indices, normals = _disc_mesh()
         create_mesh_visual(client, vertices, indices, normals, [1.0, 1.0, 0.0, 1.0])  # the lists' first fill
         gc.collect()
         before = len(gc.get_objects())
