@@ -3,7 +3,7 @@
 ``benchmarks/soak.py`` (same code) runs the full budget: 10,000 resets, RSS growth <= 50 MB after the
 first 100. This test runs 300 resets of the default difficulty (two distractor discs and the goal disc,
 the survey pair in the observation) on a small scene -- 128 px images, a 6 m arena at 0.125 m cells, a
-128 px ground texture -- so that a reset costs about 0.1 s and the test about 30-45 s on a shared
+128 px ground texture -- so that a reset costs about 0.1 s and the test about 15-45 s on a shared
 2-core machine.
 
 Budget scaling: the full budget is 50 MB over 9,900 resets (5 KB a reset); scaled linearly to the 200
