@@ -2,12 +2,13 @@
 
 The committed validation run (``docs/results/truth_vs_physics/``: its patches, drives, physics verdicts and
 driven traces) is judged again (``truth_vs_physics.rescore``, no driving) with the rule's three limits set
-over a grid: the body clearance (``ground_clearance_m``), the step (``climbable_step_m``) and the slope
-envelope's scale (``climbable_slope_deg``, which scales every direction alike). For each setting it prints
+over settings of the body clearance (``ground_clearance_m``), the step (``climbable_step_m``) and the slope
+envelope's scale (``climbable_slope_deg``, which scales every direction alike): each moved alone from its
+default, or (``--full``) the whole grid. For each setting it prints
 the agreement of the physically passing and of the physically failing drives, and at the end the settings
 on the Pareto front. It answers whether any setting of the rule as it is reaches the issue's 0.97 / 0.97.
 
-    python benchmarks/truth_rule_sweep.py [--run docs/results/truth_vs_physics] [--json PATH]
+    python benchmarks/truth_rule_sweep.py [--run docs/results/truth_vs_physics] [--full] [--json PATH]
 """
 
 from __future__ import annotations
@@ -25,15 +26,26 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import truth_vs_physics as tvp  # noqa: E402
 
-CLEARANCES_M = (0.030, 0.035, 0.040)
-STEPS_M = (0.035, 0.040, 0.045)
-SLOPES_DEG = (20.5, 21.0)
+CLEARANCES_M = (0.030, 0.035, 0.040, 0.045)
+STEPS_M = (0.030, 0.035, 0.040, 0.045)
+SLOPES_DEG = (20.5, 21.0, 21.5)
+DEFAULT = (0.040, 0.040, 21.0)
+
+
+def settings(full: bool) -> list[tuple[float, float, float]]:
+    """The grid (``full``), or each limit moved alone from the default (the other two at their defaults)."""
+    if full:
+        return list(itertools.product(CLEARANCES_M, STEPS_M, SLOPES_DEG))
+    c0, s0, a0 = DEFAULT
+    out = [(c, s0, a0) for c in CLEARANCES_M] + [(c0, s, a0) for s in STEPS_M if s != s0]
+    return out + [(c0, s0, a) for a in SLOPES_DEG if a != a0]
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--run", type=Path, default=Path(__file__).resolve().parents[1] / "docs/results/truth_vs_physics")
     ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument("--full", action="store_true", help="the whole grid (48 settings) instead of one limit at a time")
     a = ap.parse_args(argv)
     rows = tvp.read_rows(a.run / "drives.csv")
     patches = tvp.load_patches(a.run / "patches.npz")
@@ -41,7 +53,7 @@ def main(argv: list[str] | None = None) -> int:
         traces = [z[f"t{i}"] for i in range(len(z.files))]
     base = tvp.env_capability()
     out = []
-    for clear, step, slope in itertools.product(CLEARANCES_M, STEPS_M, SLOPES_DEG):
+    for clear, step, slope in settings(a.full):
         cap = dataclasses.replace(base, ground_clearance_m=clear, climbable_step_m=step, climbable_slope_deg=slope)
         tvp.env_capability = lambda cfg=None, cap=cap: cap  # the rescore reads the rule's limits from here
         g = tvp.confusion(tvp.rescore(rows, patches, traces=traces, truth16=False))

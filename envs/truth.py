@@ -30,6 +30,13 @@ GROUND, HILL, PIT, CONDITIONAL = 0, 1, 2, 4
 REACH_M = math.hypot(UGV.chassis_length_m / 2, UGV.chassis_width_m / 2)
 
 
+def reachable_ground(kind: np.ndarray) -> np.ndarray:
+    """The ground cells of ``kind`` in its largest 4-connected component of ground: the ground a planner
+    can reach from the arena's main ground. For evaluation against a grid that, like perception's vehicle
+    grid, marks ground cut off by obstacles as obstacle (the truth itself keeps such ground as ground)."""
+    return _main_ground(np.asarray(kind) != GROUND)
+
+
 def _main_ground(obstacle: np.ndarray) -> np.ndarray:
     n_labels, labels = cv2.connectedComponents((~obstacle).astype(np.uint8), connectivity=4)
     if n_labels <= 1:

@@ -92,17 +92,28 @@ def truth_maps(gt: Any, xs: np.ndarray, ys: np.ndarray, climbable_slope_deg: flo
                ) -> dict[str, np.ndarray]:
     """The truths an obstacle grid is scored against, as bool obstacle masks at the cells (xs, ys):
 
-    ``vehicle``: ``Terrain.kind`` (the vehicle-aware C-space map of the UGV's centre; boxes: their footprint);
+    ``vehicle``: ``Terrain.kind``'s failing cells (the heading-aware C-space map of the UGV's centre, failing at
+    some heading; boxes: their footprint) and the ground they cut off from the main ground
+    (``envs.truth.reachable_ground``: the vehicle grid marks what its UGV cannot reach);
     ``shape``: the former geometric map (``Terrain.kind_shape``; recomputed from the true heights by
     ``envs.truth.shape_kind_map`` where a family leaves it None, the boxes added);
     ``vehicle_box``: ``vehicle`` plus the cells where the same rule on the true surface WITH the boxes
     fails (the box's own C-space: the body would touch it; the truth scores that as a contact instead).
     """
-    from stereopath.envs.truth import shape_kind_map
+    from stereopath.envs.truth import reachable_ground, shape_kind_map
     from stereopath.vehicle import VehicleCapability, traversable
 
     pts = np.stack([xs.ravel(), ys.ravel()], axis=1)
-    kind = gt.kind_at(pts).reshape(xs.shape)
+    # the truth's obstacles as the vehicle grid is built: failing cells and the ground cut off by them (the
+    # grid marks what its UGV cannot reach; the heading-aware truth keeps that ground as ground)
+    reach = reachable_ground(gt.kind)
+    rc_all = gt.world_to_cell(pts)
+    inside_all = ((rc_all[:, 0] >= 0) & (rc_all[:, 0] < reach.shape[0]) & (rc_all[:, 1] >= 0)
+                  & (rc_all[:, 1] < reach.shape[1]))
+    kind = gt.kind_at(pts)
+    kind = np.where(inside_all, np.where(reach[rc_all[:, 0].clip(0, reach.shape[0] - 1),
+                                                rc_all[:, 1].clip(0, reach.shape[1] - 1)], 0, np.maximum(kind, 1)),
+                    kind).reshape(xs.shape)
     shape_map = gt.kind_shape
     if shape_map is None:
         shape_map = shape_kind_map(gt.heights_m, gt.cell_size_m, climbable_slope_deg, climbable_step_m)

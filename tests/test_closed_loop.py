@@ -19,7 +19,8 @@ from stereopath.episode import run_episode
 
 SEEDS = tuple(range(20))
 COMBOS = (("image_based", "stereo"), ("astar", "image"), ("astar", "stereo"))
-TIMING = {"wall_s", "perception_s", "planning_s", "smoothing_s"}
+# wall-clock figures (compile_s: the first run in a process compiles numba kernels)
+TIMING = {"wall_s", "perception_s", "planning_s", "smoothing_s", "compile_s"}
 
 
 def _episode(job: tuple[str, str, int, bool]) -> dict:

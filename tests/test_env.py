@@ -194,7 +194,10 @@ def test_user_heightmap_is_classified_by_slope_and_step():
                    altitude_m=10.0, **SMALL)
     env.reset(seed=0)
     gt = env.unwrapped.ground_truth()
-    assert gt.kind[50, 50] == HILL and gt.kind[95, 95] == PIT and gt.kind[10, 10] == GROUND
+    # the block's edge and the pit's rim fail at every heading; the block's 1.2 m top and the pit's floor are
+    # flat ground (ground wherever it lies); far from both, ground
+    assert gt.kind[50, 40] == HILL and gt.kind[95, 85] == PIT and gt.kind[10, 10] == GROUND
+    assert gt.kind[50, 50] == GROUND and gt.kind[95, 95] == GROUND
     assert np.allclose(gt.heights_m, h)
     env.close()
     with pytest.raises(ValueError, match="heightmap_cell_m"):

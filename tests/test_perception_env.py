@@ -27,13 +27,18 @@ pytest.importorskip("stereopath.envs.stereo_path_env")
 
 from relief_scenes import true_surface  # noqa: E402 (tests/ is on sys.path: conftest)
 
+from stereopath.envs.truth import reachable_ground  # noqa: E402
 from stereopath.perception import PerceptionConfig, perceive  # noqa: E402
 
 N_SEEDS = 100  # start / goal detection
 N_FULL = 24  # height map, traversability, single-image map
 # the C-space grid against Terrain.kind over the N_FULL seeds, measured 0.98 / 0.72 (README "Perception on natural
 # relief"): what it reaches, short of the geometric targets (see the strict xfail below)
-RECALL_VEH_BLOBS, PRECISION_VEH_BLOBS = 0.97, 0.68
+# against the heading-aware truth (issue 21): 16 headings, the measured envelope (20.8 deg downhill) and exact
+# wheel contacts make more cells fail at some heading than the worst-of-8 rule at 21 deg did; the same seeds
+# measure recall 0.948, precision 0.668 (against the former truth 0.976 / 0.71, floors 0.97 / 0.68). Lowered
+# for that change of the ruler, not of perception.
+RECALL_VEH_BLOBS, PRECISION_VEH_BLOBS = 0.94, 0.65
 SEED0 = 0
 
 
@@ -80,8 +85,11 @@ def records() -> list[Record]:
             pts = np.stack([xs.ravel(), ys.ravel()], axis=1)
             kind = kind_vehicle = None
             if full:
-                kind_vehicle = gt.kind_at(pts).reshape(xs.shape)
                 rc = gt.world_to_cell(pts)  # the grids coincide: every centre is a terrain cell
+                # failing cells and the ground they cut off (the vehicle grid marks what the UGV cannot reach;
+                # the heading-aware truth keeps that ground as ground: envs.truth.reachable_ground)
+                kind_vehicle = np.where(reachable_ground(gt.kind)[rc[:, 0], rc[:, 1]], 0,
+                                        np.maximum(gt.kind_at(pts), 1)).reshape(xs.shape)
                 kind = gt.kind_shape[rc[:, 0], rc[:, 1]].reshape(xs.shape)
             out.append(Record(
                 seed, scene.height_m if full else None, scene.valid if full else None,

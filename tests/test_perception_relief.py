@@ -210,7 +210,9 @@ FAMILY_SEEDS = {"natural": (0, 1, 2, 3), "dem": (0, 1, 2, 3)}
 # 0.783 against the geometric grid's 0.103; dem 0.823 / 0.124 against 0.766 (the dem truth's obstacles are now
 # mostly the rocks, which both grids find; the C-space grid's false cells are the rocks' C-space, which the truth
 # scores by contact instead: precision 0.328 against kind + the boxes' C-space)
-VEHICLE_GRID_FLOOR = {"natural": (0.70, 0.76), "dem": (0.78, 0.10)}
+# natural lowered from (0.70, 0.76) for the heading-aware truth (issue 21: more cells fail at some heading; these
+# seeds measure 0.674 / 0.753 against it, scored with the ground the failing cells cut off as the grid does)
+VEHICLE_GRID_FLOOR = {"natural": (0.66, 0.74), "dem": (0.78, 0.10)}
 VEHICLE_GRID_GAIN = {"natural": 0.5, "dem": 0.03}
 
 

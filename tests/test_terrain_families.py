@@ -238,10 +238,9 @@ def test_mixed_is_natural_relief_with_the_blobs_hills_and_pits_on_it() -> None:
         counts = t.obstacle_counts()
         assert counts["hill"]["requested"] == 2 and counts["pit"]["requested"] == 1
         assert counts["hill"]["placed"] + counts["pit"]["placed"] >= 2, counts  # room for most of them
-        for rel in t.reliefs:  # a steep blob: its flank is the truth's hill or pit (every heading fails), its
-            # centre no ground (a plateau too small to stand on at every heading: hill, pit or conditional)
+        for rel in t.reliefs:  # a steep blob: its flank is the truth's hill or pit (every heading fails; its
+            # plateau or floor may be ground, ground wherever it lies)
             c = np.array(rel.center_xy_m)
-            assert int(t.kind_at(c[None])[0]) != GROUND, (seed, rel)
             on_flank = c + (rel.radius_m - 0.5 * rel.flank_width_m) * np.array([[1, 0], [0, 1], [-1, 0], [0, -1]])
             assert np.all(np.isin(t.kind_at(on_flank), (HILL, PIT))), (seed, rel)
         # the relief under them is the natural family's: the same draws, the blobs added on top
