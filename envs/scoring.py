@@ -161,10 +161,11 @@ class Scorer:
         None. Box cells and the arena's edge are not relief: boxes count by contact."""
         t = self.terrain
         xy = np.array([[x_m, y_m]])
-        if int(t.kind_at(xy)[0]) == BOX or not bool(t.fails_at(xy, yaw_rad)[0]):
+        kind = int(t.kind_at(xy)[0])
+        if kind == BOX or not bool(t.fails_at(xy, yaw_rad)[0]):
             return None
         if t.hill_side is None:
-            return "pit" if int(t.kind_at(xy)[0]) == PIT else "hill"
+            return "pit" if kind == PIT else "hill"
         r, c = t.world_to_cell(xy)[0]
         return "hill" if bool(t.hill_side[r, c]) else "pit"
 

@@ -618,7 +618,7 @@ def plot_paths(out_dir: Path, rows: Sequence[dict[str, Any]], difficulty: str, s
         ax.imshow(scene["left"])
         for code, poly in outlines:
             ax.plot(poly[:, 0], poly[:, 1], color={1: "lime", 2: "red", 3: "blue", 4: "orange"}[code],
-                    lw=0.6 if code == 4 else 1.0, alpha=0.8, ls=":" if code == 4 else "-")
+                    lw=1.0, alpha=0.9 if code == 4 else 0.8, ls=":" if code == 4 else "-")
         for i, p in enumerate(planners):
             t = tracks.get((p, m))
             if t is None:

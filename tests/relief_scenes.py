@@ -104,16 +104,6 @@ def truth_maps(gt: Any, xs: np.ndarray, ys: np.ndarray, climbable_slope_deg: flo
     from stereopath.vehicle import VehicleCapability, traversable
 
     pts = np.stack([xs.ravel(), ys.ravel()], axis=1)
-    # the truth's obstacles as the vehicle grid is built: failing cells and the ground cut off by them (the
-    # grid marks what its UGV cannot reach; the heading-aware truth keeps that ground as ground)
-    reach = reachable_ground(gt.kind)
-    rc_all = gt.world_to_cell(pts)
-    inside_all = ((rc_all[:, 0] >= 0) & (rc_all[:, 0] < reach.shape[0]) & (rc_all[:, 1] >= 0)
-                  & (rc_all[:, 1] < reach.shape[1]))
-    kind = gt.kind_at(pts)
-    kind = np.where(inside_all, np.where(reach[rc_all[:, 0].clip(0, reach.shape[0] - 1),
-                                                rc_all[:, 1].clip(0, reach.shape[1] - 1)], 0, np.maximum(kind, 1)),
-                    kind).reshape(xs.shape)
     shape_map = gt.kind_shape
     if shape_map is None:
         shape_map = shape_kind_map(gt.heights_m, gt.cell_size_m, climbable_slope_deg, climbable_step_m)
@@ -123,10 +113,16 @@ def truth_maps(gt: Any, xs: np.ndarray, ys: np.ndarray, climbable_slope_deg: flo
     inside = (rc[:, 0] >= 0) & (rc[:, 0] < rows) & (rc[:, 1] >= 0) & (rc[:, 1] < cols)
     shape = np.ones(len(pts), bool)
     shape[inside] = shape_map[rc[inside, 0], rc[inside, 1]] != 0
+    # the truth's obstacles as the vehicle grid is built: failing cells and the ground cut off by them (the
+    # grid marks what its UGV cannot reach; the heading-aware truth keeps that ground as ground); beyond the
+    # grid, obstacle (the arena's edge)
+    vehicle = np.ones(len(pts), bool)
+    vehicle[inside] = ~reachable_ground(gt.kind)[rc[inside, 0], rc[inside, 1]]
+    vehicle = vehicle.reshape(xs.shape)
     cap = VehicleCapability(climbable_slope_deg=float(climbable_slope_deg), climbable_step_m=float(climbable_step_m))
     cell = float(xs[0, 1] - xs[0, 0]) if xs.shape[1] > 1 else gt.cell_size_m
     ok, _ = traversable(true_surface(gt, xs, ys), cell, cap)
-    return {"vehicle": kind != 0, "shape": shape.reshape(xs.shape), "vehicle_box": (kind != 0) | ~ok}
+    return {"vehicle": vehicle, "shape": shape.reshape(xs.shape), "vehicle_box": vehicle | ~ok}
 
 
 def score(name: str, scene: Any, gt: Any, grid: str = "obstacles", truth_mask: np.ndarray | None = None) -> Score:
